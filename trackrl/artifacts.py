@@ -1,0 +1,347 @@
+"""Every trackrl artifact is one MCAP file, written and read by this module.
+
+File layout (the same for every stage; each stage documents its own channels and attachments in
+its module, next to the code that writes them, as ``SCHEMA`` text):
+
+* metadata record ``trackrl`` (string map, values JSON-encoded):
+    ``stage``           stage name, e.g. ``human_motion``, ``predictor``, ``run``
+    ``schema_version``  integer; readers refuse other versions
+    ``config``          the stage's resolved config (JSON object)
+    ``upstream``        ``{artifact name: sha256 digest}`` of the artifacts it was made from
+    ``key``             the cache key the artifact is stored under (see :func:`cache_key`)
+    ``git_rev``         the project's git revision (``-dirty`` if the tree had changes)
+    ``created``         ISO-8601 UTC creation time
+* typed messages: JSON channels (``message_encoding=json``, ``schema_encoding=jsonschema``) for
+  data that people or scripts read, protobuf channels with Foxglove schemas for visualisation.
+* attachments for binary blobs: ``*.npz`` (``application/x-npz``, numpy ``savez``) for arrays,
+  ``*.pt`` (``application/x-torch``, ``torch.save``) for weights.
+
+Writes are atomic: the file is written to a hidden temporary file in the target folder, fsynced,
+then renamed over the target. A writer killed midway leaves only the temporary file, which no
+reader opens (its name does not end in ``.mcap``).
+
+Caching: a stage's artifact lives at ``<artifacts_dir>/<stage>/<key>/<stage>.mcap`` where ``key``
+hashes the stage's config together with its upstream digests; :func:`cached` returns an existing
+valid artifact instead of recomputing it unless ``force`` is set.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import io
+import json
+import os
+import subprocess
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from trackrl.errors import ArtifactError
+
+_MAGIC = b"\x89MCAP0\r\n"
+_LIBRARY = "trackrl"
+
+
+@dataclass(frozen=True)
+class ArtifactMeta:
+    stage: str
+    schema_version: int
+    config: dict
+    upstream: dict
+    key: str
+    git_rev: str
+    created: str
+
+
+def git_revision() -> str:
+    """The project's git revision, ``unknown`` outside a checkout."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                             text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (rev or "unknown") + ("-dirty" if rev and dirty else "")
+
+
+def cache_key(*parts: Any) -> str:
+    """A short stable hash of JSON-able parts (configs, digests, schema versions)."""
+    blob = json.dumps(parts, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class ArtifactWriter:
+    """Writes one artifact atomically. Use as a context manager: the file appears at ``path`` only
+    when the ``with`` block ends without an exception."""
+
+    def __init__(self, path: str | os.PathLike, *, stage: str, schema_version: int, config: dict,
+                 upstream: dict | None = None, key: str = ""):
+        from mcap.writer import CompressionType, Writer
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+        self._fh = open(self._tmp, "wb")
+        self._w = Writer(self._fh, compression=CompressionType.ZSTD)
+        self._w.start(profile="", library=_LIBRARY)
+        self._json_channels: dict[str, int] = {}
+        self._proto_channels: dict[str, tuple[int, str]] = {}
+        self._seq = 0
+        meta = {
+            "stage": stage, "schema_version": int(schema_version), "config": config,
+            "upstream": upstream or {}, "key": key, "git_rev": git_revision(),
+            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        }
+        self._w.add_metadata("trackrl", {k: json.dumps(v, default=str) for k, v in meta.items()})
+        self._done = False
+
+    # -- messages -----------------------------------------------------------------------------
+    def write(self, topic: str, obj: dict, *, log_time_ns: int | None = None,
+              schema: dict | None = None) -> None:
+        """A JSON message on ``topic``; ``schema`` (JSON Schema) is registered with the channel."""
+        if topic not in self._json_channels:
+            sid = self._w.register_schema(name=topic.strip("/").replace("/", "."),
+                                          encoding="jsonschema",
+                                          data=json.dumps(schema or {"type": "object"}).encode())
+            self._json_channels[topic] = self._w.register_channel(topic=topic,
+                                                                  message_encoding="json",
+                                                                  schema_id=sid)
+        self._add(self._json_channels[topic], json.dumps(obj, default=_json_default).encode(),
+                  log_time_ns)
+
+    def write_proto(self, topic: str, message: Any, *, log_time_ns: int | None = None) -> None:
+        """A protobuf message (e.g. ``foxglove.SceneUpdate``) on ``topic``."""
+        from mcap_protobuf.schema import register_schema
+
+        name = type(message).DESCRIPTOR.full_name
+        if topic not in self._proto_channels:
+            sid = register_schema(self._w, type(message))
+            cid = self._w.register_channel(topic=topic, message_encoding="protobuf", schema_id=sid)
+            self._proto_channels[topic] = (cid, name)
+        cid, registered = self._proto_channels[topic]
+        if registered != name:
+            raise ArtifactError(f"{self.path}: topic {topic} carries {registered}, not {name}")
+        self._add(cid, message.SerializeToString(), log_time_ns)
+
+    def _add(self, channel_id: int, data: bytes, log_time_ns: int | None) -> None:
+        t = self._seq if log_time_ns is None else int(log_time_ns)
+        self._w.add_message(channel_id=channel_id, log_time=t, publish_time=t, data=data,
+                            sequence=self._seq)
+        self._seq += 1
+
+    # -- attachments --------------------------------------------------------------------------
+    def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
+        self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type,
+                               data=data)
+
+    def attach_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None:
+        buf = io.BytesIO()
+        np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+        self.attach(name, buf.getvalue(), "application/x-npz")
+
+    def attach_torch(self, name: str, obj: Any) -> None:
+        import torch
+
+        buf = io.BytesIO()
+        torch.save(obj, buf)
+        self.attach(name, buf.getvalue(), "application/x-torch")
+
+    # -- commit / abort -----------------------------------------------------------------------
+    def commit(self) -> Path:
+        self._w.finish()
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._fh.close()
+        os.replace(self._tmp, self.path)
+        try:  # make the rename itself durable
+            dfd = os.open(self.path.parent, os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+        except OSError:
+            pass
+        self._done = True
+        return self.path
+
+    def abort(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+        self._tmp.unlink(missing_ok=True)
+        self._done = True
+
+    def __enter__(self) -> "ArtifactWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._done:
+            return
+        if exc_type is None:
+            self.commit()
+        else:
+            self.abort()
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+class Artifact:
+    """A validated, read-only view of an artifact file.
+
+    Opening checks the MCAP framing (magic at both ends, readable summary) and the ``trackrl``
+    metadata; ``stage``/``schema_version`` given here must match. Every failure is one
+    :class:`ArtifactError` naming the file and what is wrong.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, stage: str | None = None,
+                 schema_version: int | None = None):
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise ArtifactError(f"{self.path}: artifact not found")
+        size = self.path.stat().st_size
+        with open(self.path, "rb") as f:
+            head = f.read(len(_MAGIC))
+            f.seek(max(0, size - len(_MAGIC)))
+            tail = f.read(len(_MAGIC))
+        if head != _MAGIC:
+            raise ArtifactError(f"{self.path}: not an MCAP file (bad leading magic)")
+        if tail != _MAGIC:
+            raise ArtifactError(f"{self.path}: truncated or incomplete MCAP file "
+                                f"(no closing magic; {size} bytes)")
+        try:
+            with open(self.path, "rb") as f:
+                reader = self._reader(f)
+                if reader.get_summary() is None:
+                    raise ArtifactError(f"{self.path}: MCAP file has no summary section")
+                raw = {m.name: m.metadata for m in reader.iter_metadata()}
+        except ArtifactError:
+            raise
+        except Exception as e:  # mcap raises several exception types for corrupt files
+            raise ArtifactError(f"{self.path}: corrupt MCAP file ({type(e).__name__}: {e})") from e
+        if "trackrl" not in raw:
+            raise ArtifactError(f"{self.path}: no 'trackrl' metadata record: not a trackrl artifact")
+        try:
+            m = {k: json.loads(v) for k, v in raw["trackrl"].items()}
+            self.meta = ArtifactMeta(**{f: m[f] for f in ArtifactMeta.__dataclass_fields__})
+        except (KeyError, ValueError, TypeError) as e:
+            raise ArtifactError(f"{self.path}: malformed 'trackrl' metadata ({e})") from e
+        if stage is not None and self.meta.stage != stage:
+            raise ArtifactError(f"{self.path}: is a '{self.meta.stage}' artifact, expected '{stage}'")
+        if schema_version is not None and self.meta.schema_version != schema_version:
+            raise ArtifactError(f"{self.path}: schema version {self.meta.schema_version}, this "
+                                f"trackrl reads version {schema_version} (re-run the stage)")
+        self._digest: str | None = None
+
+    @staticmethod
+    def _reader(f):
+        from mcap.reader import make_reader
+        from mcap_protobuf.decoder import DecoderFactory
+
+        return make_reader(f, decoder_factories=[DecoderFactory()])
+
+    @property
+    def digest(self) -> str:
+        if self._digest is None:
+            self._digest = file_digest(self.path)
+        return self._digest
+
+    def topics(self) -> dict[str, int]:
+        """``{topic: message count}``."""
+        with open(self.path, "rb") as f:
+            s = self._reader(f).get_summary()
+            counts = s.statistics.channel_message_counts if s.statistics else {}
+            return {c.topic: counts.get(cid, 0) for cid, c in s.channels.items()}
+
+    def messages(self, topic: str) -> Iterator[Any]:
+        """Decoded messages on ``topic``: dicts for JSON channels, protobuf objects otherwise."""
+        from mcap_protobuf.decoder import DecoderFactory
+
+        decoders: dict[int, Callable[[bytes], Any]] = {}
+        try:
+            with open(self.path, "rb") as f:
+                for schema, channel, message in self._reader(f).iter_messages(topics=[topic]):
+                    if channel.message_encoding == "json":
+                        yield json.loads(message.data)
+                        continue
+                    if channel.id not in decoders:
+                        dec = DecoderFactory().decoder_for(channel.message_encoding, schema)
+                        if dec is None:
+                            raise ArtifactError(f"{self.path}: no decoder for topic {topic} "
+                                                f"({channel.message_encoding})")
+                        decoders[channel.id] = dec
+                    yield decoders[channel.id](message.data)
+        except ArtifactError:
+            raise
+        except Exception as e:
+            raise ArtifactError(f"{self.path}: cannot read topic {topic} ({type(e).__name__}: {e})") from e
+
+    def attachment(self, name: str) -> bytes:
+        try:
+            with open(self.path, "rb") as f:
+                for a in self._reader(f).iter_attachments():
+                    if a.name == name:
+                        return a.data
+        except Exception as e:
+            raise ArtifactError(f"{self.path}: cannot read attachment {name} ({e})") from e
+        raise ArtifactError(f"{self.path}: has no attachment '{name}'")
+
+    def arrays(self, name: str) -> dict[str, np.ndarray]:
+        try:
+            with np.load(io.BytesIO(self.attachment(name)), allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except ArtifactError:
+            raise
+        except Exception as e:
+            raise ArtifactError(f"{self.path}: attachment {name} is not a valid npz ({e})") from e
+
+    def torch(self, name: str, map_location: str = "cpu") -> Any:
+        import torch
+
+        try:
+            return torch.load(io.BytesIO(self.attachment(name)), map_location=map_location,
+                              weights_only=True)
+        except ArtifactError:
+            raise
+        except Exception as e:
+            raise ArtifactError(f"{self.path}: attachment {name} is not a torch file ({e})") from e
+
+
+def artifact_path(artifacts_dir: str | os.PathLike, stage: str, key: str) -> Path:
+    return Path(artifacts_dir).absolute() / stage / key / f"{stage}.mcap"
+
+
+def cached(stage: str, key: str, artifacts_dir: str | os.PathLike, make: Callable[[Path], Any], *,
+           schema_version: int, force: bool = False, log: Callable[[str], None] = print) -> Artifact:
+    """The artifact of ``stage`` under ``key``: reused if a valid one exists (and not ``force``),
+    otherwise produced by ``make(path)``, which must write it with :class:`ArtifactWriter`."""
+    path = artifact_path(artifacts_dir, stage, key)
+    if path.exists() and not force:
+        try:
+            art = Artifact(path, stage=stage, schema_version=schema_version)
+            log(f"[trackrl] cache hit: {stage} {key} -> {path}")
+            return art
+        except ArtifactError as e:
+            log(f"[trackrl] cached {stage} artifact unusable, recomputing: {e}")
+    make(path)
+    art = Artifact(path, stage=stage, schema_version=schema_version)
+    log(f"[trackrl] wrote {stage} artifact {key} -> {path}")
+    return art

@@ -1,0 +1,60 @@
+"""What every stage entry point shares: the config folder, config -> dict, CPU threading, and
+turning a :class:`~trackrl.errors.TrackrlError` into one clear line instead of a traceback.
+
+A stage is a plain function ``run(cfg) -> result`` that tests call directly, wrapped by a thin
+``@hydra.main`` in its module::
+
+    @hydra.main(config_path=str(CONF_DIR), config_name="data_pipeline", version_base="1.3")
+    def main(cfg):
+        with user_errors():
+            run(cfg)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from pathlib import Path
+from typing import Iterator, Sequence
+
+from omegaconf import DictConfig, OmegaConf
+
+from trackrl.errors import TrackrlError
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def to_dict(cfg: DictConfig | dict) -> dict:
+    """A plain resolved dict (rsl-rl mutates its config dicts; hashing needs plain data)."""
+    if isinstance(cfg, dict):
+        return cfg
+    return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+
+
+def setup_torch(device: str = "cpu") -> None:
+    """One torch thread on CPU: on the 2-core box two threads made an MLP step 40x slower."""
+    import torch
+
+    if str(device).startswith("cpu"):
+        torch.set_num_threads(1)
+
+
+def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """Compose a stage config outside Hydra's app runner (for tests and nested stages)."""
+    from hydra import compose as _compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        return _compose(config_name=config_name, overrides=list(overrides))
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return _compose(config_name=config_name, overrides=list(overrides))
+
+
+@contextlib.contextmanager
+def user_errors() -> Iterator[None]:
+    """Report a TrackrlError as ``error: <message>`` on stderr and exit with status 2."""
+    try:
+        yield
+    except TrackrlError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
