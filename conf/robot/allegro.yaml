@@ -1,0 +1,17 @@
+# xArm7 + Allegro hand (envs/robots/allegro.py). 7 + 16 = 23 actions.
+name: allegro
+base_pos: [-0.45, 0.0, 0.0]      # arm base on the table edge, canonical table frame (metres)
+base_quat: [1.0, 0.0, 0.0, 0.0]
+home_arm: [0.0, 0.44, 0.0, 0.516, 0.0, -1.495, 0.0]  # palm centre 0.25 m above the origin, facing down, fingers along +x
+arm_speed: 2.0                   # rad/s at a = 1: arm target += arm_speed * dt * a
+max_lr: 5.0e-3                   # PPO adaptive-KL lr clamp (FACTS §1: 5e-3 general)
+palm_body: palm
+hand_gains: {kp: 40.0, kv: 5.0, torque: 1.0, damping: 0.1, armature: 0.01}
+# Released-code map (FACTS §1): Allegro ring fills the human LITTLE slot; the human ring slot is
+# the mean of Allegro middle and ring, fed to the predictor but not rewarded.
+keypoints:
+  - {human: thumb, sites: [th_tip]}
+  - {human: index, sites: [ff_tip]}
+  - {human: middle, sites: [mf_tip]}
+  - {human: ring, sites: [mf_tip, rf_tip], rewarded: false}
+  - {human: little, sites: [rf_tip]}

@@ -1,0 +1,1 @@
+"""mujoco-warp environments: robots (``envs.robots``), shared physics settings (``envs.physics``)."""

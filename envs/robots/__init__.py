@@ -1,0 +1,10 @@
+"""Robots: xArm7 + Allegro / XHand / Schunk SVH built from primitives, keypoint maps, kinematics.
+
+Public API: :class:`RobotSpec`, :class:`KeypointSlot` (``spec.py``), :func:`load_robot` and
+:func:`known_robots` (``registry.py``), :func:`keypoint_chain` (``kinematics.py``).
+"""
+
+from envs.robots.registry import known_robots, load_robot
+from envs.robots.spec import KeypointSlot, RobotSpec, action_to_ctrl
+
+__all__ = ["KeypointSlot", "RobotSpec", "action_to_ctrl", "known_robots", "load_robot"]

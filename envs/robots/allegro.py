@@ -1,0 +1,52 @@
+"""Wonik Allegro hand (right) on the xArm7, from primitives (dimensions: menagerie ``wonik_allegro``).
+
+Hand frame = flange frame: fingers along +z, palm facing -x, index finger on +y. Fingers ``ff``
+(index), ``mf`` (middle), ``rf`` (ring) each have joints ``<f>_j0`` (abduction about x) and
+``<f>_j1..3`` (flexion towards the palm side); the thumb ``th_j0`` swings it out in front of the palm
+(about z), ``th_j1..3`` flex it towards the fingers. 16 hinges, 16 position servos; fingertip sites
+``ff_tip``, ``mf_tip``, ``rf_tip``, ``th_tip`` on the tip surfaces.
+"""
+
+from __future__ import annotations
+
+import mujoco
+
+from envs.robots import parts, xarm7
+from envs.robots.parts import FingerJoint as J
+
+PALM_HALF = (0.0204, 0.0565, 0.0475)
+PALM_Z = 0.0575            # palm centre above the flange face (wrist adapter 1 cm)
+FINGER_Y = {"ff": 0.0435, "mf": 0.0, "rf": -0.0435}
+FLEX = (0, -1, 0)          # rotates +z towards -x: flexion curls the finger over the palm side
+ABDUCT = (1, 0, 0)
+THUMB_BASE = (-0.0182, 0.0193, -0.0460)
+# Thumb base frame: local z = hand +y (thumb direction at j0 = 0), local x = hand z, local y = hand x.
+THUMB_QUAT = parts.mat_quat([(0, 0, 1), (1, 0, 0), (0, 1, 0)])
+HOME = {"th_j0": 0.9, "th_j1": 0.1, "ff_j1": 0.1, "mf_j1": 0.1, "rf_j1": 0.1}
+
+
+def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
+    gains = dict(cfg["hand_gains"])
+    palm = mount.add_body(name="palm", pos=[0, 0, PALM_Z])
+    palm.gravcomp = 1.0
+    parts.box(palm, (0, 0, 0), PALM_HALF, 0.45, "hand", name="palm_geom")
+    parts.capsule(palm, (0, 0, -PALM_Z), (0, 0, -PALM_HALF[2]), 0.03, 0.05, "hand")  # wrist adapter
+    for f, y in FINGER_Y.items():
+        parts.add_finger(spec, palm, (0, y, PALM_HALF[2]), (1, 0, 0, 0), [
+            J(f"{f}_j0", ABDUCT, -0.47, 0.47, 0.0),
+            J(f"{f}_j1", FLEX, -0.196, 1.61, 0.0164),
+            J(f"{f}_j2", FLEX, -0.174, 1.709, 0.054),
+            J(f"{f}_j3", FLEX, -0.227, 1.618, 0.0384),
+        ], tip_length=0.041, radius=0.012, tip_site=f"{f}_tip", link_mass=0.035, gains=gains)
+    # Thumb: j0 about hand z (local x) swings it from the palm plane out in front of the palm;
+    # j1..j3 about hand x at rest (local y) flex it towards the fingers.
+    parts.add_finger(spec, palm, THUMB_BASE, THUMB_QUAT, [
+        J("th_j0", (1, 0, 0), 0.263, 1.396, 0.0),
+        J("th_j1", (0, 1, 0), -0.105, 1.163, 0.03),
+        J("th_j2", (0, 1, 0), -0.189, 1.644, 0.0177),
+        J("th_j3", (0, 1, 0), -0.162, 1.719, 0.0514),
+    ], tip_length=0.055, radius=0.012, tip_site="th_tip", link_mass=0.035, gains=gains)
+
+
+def make_robot(cfg: dict):
+    return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/allegro.py")
