@@ -1,0 +1,154 @@
+"""rsl-rl model classes for trackrl's policy and value function: PointNet on object clouds + MLP.
+
+The paper's policy (Method, "Policy Optimization") is an MLP fed with the robot's proprioception and a
+PointNet encoding of the objects' point clouds; the released code uses a shared per-point MLP
+3->64->64->64 with a max-pool over each object's points. :class:`PointNetMLPModel` is that network as
+an rsl-rl model: it subclasses :class:`rsl_rl.models.MLPModel` and only changes how the latent that
+feeds the MLP is built (like rsl-rl's own ``CNNModel``), so PPO, storage, normalisation, export and
+checkpointing are rsl-rl's unchanged. Configure it with ``class_name: runners.models:PointNetMLPModel``.
+
+Observation layout (the env's stage boundary, ``envs/env.py``):
+
+* 1-D groups (e.g. ``policy`` [N, Dp], ``critic`` [N, Dc]) are concatenated and normalised by rsl-rl's
+  empirical normaliser, exactly as in ``MLPModel``;
+* cloud groups (names listed in ``cloud_groups``, default ``["cloud"]``) are flat [N, O*P*3] tensors of
+  O objects x P points x xyz. Each object's P points go through the shared MLP and are max-pooled
+  (order-invariant), giving O x ``pointnet_dims[-1]`` features concatenated after the 1-D latent.
+  Point clouds are not normalised (they are metres in the world frame, O(1) already).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn as nn
+from tensordict import TensorDict
+
+from rsl_rl.models import MLPModel
+from rsl_rl.modules import HiddenState
+from rsl_rl.utils import resolve_nn_activation
+
+
+class PointNetEncoder(nn.Module):
+    """Shared per-point MLP then max-pool over each object's points: [N, O*P*3] -> [N, O*F]."""
+
+    def __init__(self, num_points: int, dims: list[int] | tuple[int, ...] = (64, 64, 64),
+                 activation: str = "elu") -> None:
+        super().__init__()
+        self.num_points = int(num_points)
+        layers, width = [], 3
+        for d in dims:  # an activation after every layer, the last included (PointNet: pool of ReLU features)
+            layers += [nn.Linear(width, int(d)), resolve_nn_activation(activation)]
+            width = int(d)
+        self.point_mlp = nn.Sequential(*layers)
+        self.feature_dim = width
+
+    def forward(self, flat_cloud: torch.Tensor) -> torch.Tensor:
+        n = flat_cloud.shape[0]
+        points = flat_cloud.reshape(n, -1, self.num_points, 3)          # [N, O, P, 3]
+        features = self.point_mlp(points).amax(dim=2)                    # [N, O, F]
+        return features.reshape(n, -1)                                   # [N, O*F]
+
+
+class PointNetMLPModel(MLPModel):
+    """``MLPModel`` whose latent is [normalised 1-D groups, PointNet(cloud groups)]."""
+
+    def __init__(
+        self,
+        obs: TensorDict,
+        obs_groups: dict[str, list[str]],
+        obs_set: str,
+        output_dim: int,
+        hidden_dims: tuple[int, ...] | list[int] = (128, 128, 128, 128),
+        activation: str = "elu",
+        obs_normalization: bool = False,
+        distribution_cfg: dict | None = None,
+        cloud_groups: list[str] | tuple[str, ...] = ("cloud",),
+        num_points: int = 100,
+        pointnet_dims: list[int] | tuple[int, ...] = (64, 64, 64),
+    ) -> None:
+        self.cloud_groups_cfg = list(cloud_groups)
+        self.num_points = int(num_points)
+        # Sizes the encoders' output before MLPModel.__init__ builds the head from _get_latent_dim();
+        # the modules themselves are created after nn.Module.__init__ (torch forbids earlier).
+        self._get_obs_dim(obs, obs_groups, obs_set)
+        feature_dim = list(pointnet_dims)[-1]
+        self.cloud_latent_dim = 0
+        for flat_dim in self.cloud_dims:
+            if flat_dim % (self.num_points * 3):
+                raise ValueError(f"cloud observation of width {flat_dim} is not a multiple of "
+                                 f"num_points*3 = {self.num_points * 3}")
+            self.cloud_latent_dim += flat_dim // (self.num_points * 3) * feature_dim
+        super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization,
+                         distribution_cfg)
+        self.encoders = nn.ModuleDict({g: PointNetEncoder(self.num_points, pointnet_dims, activation)
+                                       for g in self.obs_groups_cloud})
+
+    def _get_obs_dim(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str) -> tuple[list[str], int]:
+        """Split the set's groups into 1-D groups (returned, for MLPModel) and cloud groups (stored)."""
+        groups_1d, dim_1d, self.obs_groups_cloud, self.cloud_dims = [], 0, [], []
+        for group in obs_groups[obs_set]:
+            if len(obs[group].shape) != 2:
+                raise ValueError(f"PointNetMLPModel needs flat [N, D] observations, got shape "
+                                 f"{tuple(obs[group].shape)} for '{group}'")
+            if group in self.cloud_groups_cfg:
+                self.obs_groups_cloud.append(group)
+                self.cloud_dims.append(int(obs[group].shape[-1]))
+            else:
+                groups_1d.append(group)
+                dim_1d += int(obs[group].shape[-1])
+        if not groups_1d:
+            raise ValueError(f"observation set '{obs_set}' has no 1-D (proprioceptive) group")
+        return groups_1d, dim_1d
+
+    def _get_latent_dim(self) -> int:
+        return self.obs_dim + self.cloud_latent_dim
+
+    def get_latent(self, obs: TensorDict, masks: torch.Tensor | None = None,
+                   hidden_state: HiddenState = None) -> torch.Tensor:
+        latent_1d = super().get_latent(obs)
+        if not self.obs_groups_cloud:
+            return latent_1d
+        clouds = [self.encoders[g](obs[g]) for g in self.obs_groups_cloud]
+        return torch.cat([latent_1d, *clouds], dim=-1)
+
+    def as_jit(self) -> nn.Module:
+        raise NotImplementedError("PointNetMLPModel exports to ONNX only (runners/export.py)")
+
+    def as_onnx(self, verbose: bool = False) -> nn.Module:
+        return _OnnxPointNetMLPModel(self, verbose)
+
+
+class _OnnxPointNetMLPModel(nn.Module):
+    """Deterministic actor for ONNX: inputs ``obs`` (the 1-D groups concatenated) and one input per
+    cloud group; output ``actions``."""
+
+    is_recurrent: bool = False
+
+    def __init__(self, model: PointNetMLPModel, verbose: bool) -> None:
+        super().__init__()
+        self.verbose = verbose
+        self.obs_normalizer = copy.deepcopy(model.obs_normalizer)
+        self.encoders = nn.ModuleList([copy.deepcopy(model.encoders[g]) for g in model.obs_groups_cloud])
+        self.mlp = copy.deepcopy(model.mlp)
+        self.deterministic_output = (model.distribution.as_deterministic_output_module()
+                                     if model.distribution is not None else nn.Identity())
+        self.obs_dim_1d = model.obs_dim
+        self.cloud_groups = list(model.obs_groups_cloud)
+        self.cloud_dims = list(model.cloud_dims)
+
+    def forward(self, obs_1d: torch.Tensor, *clouds: torch.Tensor) -> torch.Tensor:
+        latent = [self.obs_normalizer(obs_1d)] + [enc(c) for enc, c in zip(self.encoders, clouds)]
+        return self.deterministic_output(self.mlp(torch.cat(latent, dim=-1)))
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:
+        return (torch.zeros(1, self.obs_dim_1d), *[torch.zeros(1, d) for d in self.cloud_dims])
+
+    @property
+    def input_names(self) -> list[str]:
+        return ["obs", *self.cloud_groups]
+
+    @property
+    def output_names(self) -> list[str]:
+        return ["actions"]

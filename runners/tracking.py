@@ -1,0 +1,165 @@
+"""The paper's tracking reward r_track as an env reward term (Eq. 2 of the paper).
+
+    r_track(t+1) = -scale * || k̂ʰ_{t+1} - kʳ_{t+1} ||²        (paper; ``norm: l2sq``)
+    r_track(t+1) = -scale * mean | k̂ʰ_{t+1} - kʳ_{t+1} |        (released code; ``norm: l1mean``)
+
+kʳ_{t+1} is ``env.keypoints`` after the step (the robot's fingertips mapped to the human layout); only
+the slots of ``env.keypoint_rewarded`` count (the Allegro's synthetic "ring" slot is input only).
+k̂ʰ_{t+1} = Π_h(robot keypoint history up to t, object clouds up to t, goal label) comes from the
+stage-2 predictor, decoded incrementally (one token per control step, per-world KV cache).
+
+Time indexing (why the term keeps a copy of the previous state). The reward of the step t -> t+1 is
+computed after the physics step, when the env already holds state t+1. At that moment the term
+
+1. appends the state of time t (kept from the previous call: keypoints, clouds, mask, label) to
+   each world's history and asks Π_h for the next keypoints -> k̂ʰ_{t+1};
+2. compares k̂ʰ_{t+1} with env.keypoints = kʳ_{t+1} -> r_track;
+3. keeps state t+1 for the next call.
+
+A world's history starts fresh at its reset: the env's reset callback (``env.on_reset``) clears its
+KV cache and overwrites the kept state with the *reset* state s_0 (the env calls the callback after
+writing the new state). So the first step after a reset is rewarded against Π_h(k_0) — a prediction
+from a one-step history that contains only the new episode, never the previous one.
+
+Each call also fills ``self.log`` (``extras["log"]`` keys): the r_track mean and the prediction error
+in mm (mean Euclidean distance over rewarded fingertips). With ``profile=True`` the predictor call is
+timed with CUDA-synchronised timers (``predict_seconds``, summed over calls).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import torch
+
+from trackrl.errors import ArtifactError, ConfigError
+
+NORMS = ("l2sq", "l1mean")
+
+
+def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: torch.Tensor,
+                   norm: str) -> torch.Tensor:
+    """Per-world distance [N] between predicted and robot keypoints [N, K, 3] over rewarded slots [K]."""
+    diff = (prediction - keypoints)[:, rewarded]                       # [N, R, 3]
+    if norm == "l2sq":
+        return diff.square().sum(dim=(1, 2))
+    if norm == "l1mean":
+        return diff.abs().mean(dim=(1, 2))
+    raise ConfigError(f"reward track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
+
+
+def check_predictor_fits(meta: dict, env, where: str, layout: list[str] | None = None) -> None:
+    """Refuse a predictor trained for another keypoint layout, label vocabulary or cloud size.
+
+    ``meta`` is the predictor's ``meta`` (``vocab``, ``num_points``, ``max_objects``, ...); ``layout``
+    the human keypoint names the predictor was trained on (from its artifact), compared with the
+    env's ``keypoint_names`` when both are known.
+    """
+    from trackrl.objects import NUM_LABELS
+
+    num_kp = int(env.keypoints.shape[1])
+    if "num_keypoints" in meta and int(meta["num_keypoints"]) != num_kp:
+        raise ArtifactError(f"{where}: predictor predicts {meta['num_keypoints']} keypoints, the robot "
+                            f"maps {num_kp}; retrain stage 2 for this keypoint layout")
+    names = getattr(env, "keypoint_names", None)
+    if layout is not None and names is not None and list(layout) != list(names):
+        raise ArtifactError(f"{where}: predictor keypoint layout {list(layout)} differs from the robot's "
+                            f"mapped layout {list(names)}; retrain stage 2 for this layout")
+    vocab = int(getattr(env, "num_labels", NUM_LABELS))
+    if "vocab" in meta and int(meta["vocab"]) != vocab:
+        raise ArtifactError(f"{where}: predictor label vocabulary has {meta['vocab']} labels, the task "
+                            f"uses {vocab} (0 = none, DexYCB object ids); retrain stage 2")
+    top = int(env.goal_label.max().item()) if env.goal_label.numel() else 0
+    if "vocab" in meta and top >= int(meta["vocab"]):
+        raise ArtifactError(f"{where}: env goal label {top} is outside the predictor's vocabulary "
+                            f"0..{int(meta['vocab']) - 1}")
+    if "num_points" in meta and int(meta["num_points"]) != int(env.object_clouds.shape[2]):
+        raise ArtifactError(f"{where}: predictor takes {meta['num_points']} points per object cloud, the "
+                            f"env gives {env.object_clouds.shape[2]}")
+    if "max_objects" in meta and int(env.object_clouds.shape[1]) > int(meta["max_objects"]):
+        raise ArtifactError(f"{where}: env has {env.object_clouds.shape[1]} objects, the predictor was "
+                            f"trained for at most {meta['max_objects']}")
+
+
+class TrackingReward:
+    """Reward-manager term ``{func: runners.tracking:TrackingReward, weight, params}``.
+
+    params: ``artifact`` (path of the stage-2 predictor MCAP; filled in by the runner), ``norm``,
+    ``scale``, ``dtype`` (predictor compute dtype), ``profile``.
+    """
+
+    def __init__(self, env, artifact: str | None = None, norm: str = "l2sq", scale: float = 1.0,
+                 dtype: str = "float32", profile: bool = False, predictor=None) -> None:
+        from trackrl.predictor.incremental import IncrementalPredictor
+
+        if norm not in NORMS:
+            raise ConfigError(f"reward track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
+        if predictor is None:
+            if not artifact:
+                raise ConfigError("reward track.params.artifact: no predictor artifact given (the runner "
+                                  "fills it from the source/preprocess/predictor config groups)")
+            from trackrl.artifacts import Artifact
+            from trackrl.predictor import load_predictor
+
+            predictor = load_predictor(Artifact(Path(artifact)) if isinstance(artifact, (str, Path))
+                                       else artifact, env.device)
+        check_predictor_fits(dict(getattr(predictor, "meta", {}) or {}), env, f"predictor {artifact}")
+        self.env = env
+        self.norm, self.scale, self.profile = norm, float(scale), bool(profile)
+        self.device = torch.device(env.device)
+        self.inc = IncrementalPredictor(predictor, env.num_envs, self.device, getattr(torch, dtype))
+        self.rewarded = torch.as_tensor(env.keypoint_rewarded, dtype=torch.bool, device=self.device)
+        self._keep_state(slice(None))
+        self.inc.reset(torch.arange(env.num_envs, device=self.device))
+        self.prediction = env.keypoints.clone()   # last k̂ʰ (for visualisation)
+        self.predict_seconds, self.calls = 0.0, 0
+        self.log: dict[str, torch.Tensor] = {}
+        if hasattr(env, "on_reset"):
+            env.on_reset(self.reset)
+
+    def _keep_state(self, ids) -> None:
+        """Keep the env's current state (time t) as the next history token of worlds ``ids``."""
+        env = self.env
+        if isinstance(ids, slice):
+            self._keypoints = env.keypoints.clone()
+            self._clouds = env.object_clouds.clone()
+            self._mask = env.object_mask.clone()
+            self._label = env.goal_label.clone()
+        else:
+            self._keypoints[ids] = env.keypoints[ids]
+            self._clouds[ids] = env.object_clouds[ids]
+            self._mask[ids] = env.object_mask[ids]
+            self._label[ids] = env.goal_label[ids]
+
+    def reset(self, env_ids: torch.Tensor) -> None:
+        """Start the history of ``env_ids`` afresh from their (already written) reset state."""
+        env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
+        if env_ids.numel() == 0:
+            return
+        self.inc.reset(env_ids)
+        self._keep_state(env_ids)
+
+    def _predict(self) -> torch.Tensor:
+        if not self.profile:
+            return self.inc.step(self._keypoints, self._clouds, self._mask, self._label)
+        cuda = self.device.type == "cuda"
+        if cuda:
+            torch.cuda.synchronize(self.device)
+        start = time.perf_counter()
+        out = self.inc.step(self._keypoints, self._clouds, self._mask, self._label)
+        if cuda:
+            torch.cuda.synchronize(self.device)
+        self.predict_seconds += time.perf_counter() - start
+        return out
+
+    def __call__(self, env) -> torch.Tensor:
+        prediction = self._predict().to(env.keypoints.dtype)       # k̂ʰ_{t+1} from history ending at t
+        robot = env.keypoints                                        # kʳ_{t+1}
+        reward = -self.scale * tracking_error(prediction, robot, self.rewarded, self.norm)
+        err_mm = (prediction - robot)[:, self.rewarded].norm(dim=-1).mean(dim=-1) * 1000.0
+        self.prediction = prediction
+        self._keep_state(slice(None))                                # state t+1 for the next call
+        self.calls += 1
+        self.log = {"/track/r_track": reward.mean(), "/track/pred_err_mm": err_mm.mean()}
+        return reward
