@@ -156,9 +156,10 @@ def episode(rng: np.random.Generator, pool: list[int], max_distractors: int, fps
     thumb_dir /= max(np.linalg.norm(thumb_dir), 1e-9)
     bases = {f: scale * (fo * fwd + la * lat) for f, (fo, la, _) in FINGERS.items()}
     bases["thumb"] = scale * (FINGERS["thumb"][0] * fwd + 0.02 * lat + 0.02 * thumb_dir)
-    open_tips = {f: bases[f] + scale * sum(FINGERS[f][2]) * 0.95 * fwd for f in SPREAD}
-    open_tips["thumb"] = bases["thumb"] + scale * sum(FINGERS["thumb"][2]) * 0.9 * (
-        0.6 * fwd + 0.8 * thumb_dir)
+    # pre-shaped open hand: each fingertip 3-5 cm outside its contact, a little higher
+    aperture = rng.uniform(0.03, 0.05)
+    open_tips = {f: tips[f] - wrist_g + aperture * (-g if f in SPREAD else g) + 0.015 * z
+                 for f in FINGERS}
 
     # -- timeline ----------------------------------------------------------------------------------
     speed = rng.uniform(0.8, 1.25)
@@ -177,7 +178,7 @@ def episode(rng: np.random.Generator, pool: list[int], max_distractors: int, fps
     el = rng.uniform(0.35, 0.8)
     a_start = Rotation.from_euler("z", az).apply(a)
     start = gc + dist * (-a_start * np.cos(el) + z * np.sin(el))
-    start[2] = max(start[2], 0.06)
+    start[2] = max(start[2], wrist_g[2] + 0.03)  # the hand comes down onto the object
     wrist = start + (wrist_g - start) * min_jerk(t / t_reach)[:, None]
     close = min_jerk((t - t_close0) / (t_reach + t_close - t_close0))[:, None]
     lift_s = min_jerk((t - t_lift0) / t_lift)

@@ -61,12 +61,14 @@ def git_revision() -> str:
     """The project's git revision, ``unknown`` outside a checkout."""
     root = Path(__file__).resolve().parents[1]
     try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                             text=True, timeout=10).stdout.strip()
+        head = subprocess.run(["git", "rev-parse", "--verify", "-q", "HEAD"], cwd=root,
+                              capture_output=True, text=True, timeout=10)
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
                                capture_output=True, text=True, timeout=10).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+    # before the first commit rev-parse fails (and without --verify would echo "HEAD")
+    rev = head.stdout.strip() if head.returncode == 0 else ""
     return (rev or "unknown") + ("-dirty" if rev and dirty else "")
 
 
