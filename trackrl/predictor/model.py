@@ -97,19 +97,27 @@ class ModelConfig:
 
 
 class PointNet(nn.Module):
-    """Shared per-point MLP, max-pool over points, linear to the token width."""
+    """Shared per-point MLP (ReLU, as in PointNet), max-pool over points, linear to the token width.
+
+    With ``mask`` only the real objects are encoded (padded slots get zeros: they are never
+    attended to, so their content does not matter) - half the work on typical scenes."""
 
     def __init__(self, widths: list[int], hidden: int):
         super().__init__()
         layers, d = [], 3
         for w in widths:
-            layers += [nn.Linear(d, w), nn.GELU()]
+            layers += [nn.Linear(d, w), nn.ReLU()]
             d = w
         self.mlp = nn.Sequential(*layers)
         self.out = nn.Linear(d, hidden)
 
-    def forward(self, points: torch.Tensor) -> torch.Tensor:  # [..., P, 3] -> [..., hidden]
-        return self.out(self.mlp(points).amax(dim=-2))
+    def forward(self, points: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """[..., P, 3] (mask [...]) -> [..., hidden]."""
+        if mask is None:
+            return self.out(self.mlp(points).max(dim=-2).values)
+        out = points.new_zeros(*points.shape[:-2], self.out.out_features)
+        out[mask] = self.out(self.mlp(points[mask]).max(dim=-2).values).to(out.dtype)
+        return out
 
 
 class Block(nn.Module):
@@ -207,10 +215,10 @@ class Predictor(nn.Module):
         return clouds, obj_mask
 
     def embed(self, kp_n: torch.Tensor, clouds_n: torch.Tensor, label: torch.Tensor,
-              timestep: torch.Tensor | None) -> torch.Tensor:
+              timestep: torch.Tensor | None, obj_mask: torch.Tensor | None = None) -> torch.Tensor:
         """Normalised inputs [..., 5, 3], [..., O, P, 3], label [B], timestep [...] -> tokens
-        [..., T, hidden] (leading dims ``B`` or ``B, W``)."""
-        obj = self.pointnet(clouds_n) + self.type_embed[0]
+        [..., T, hidden] (leading dims ``B`` or ``B, W``). ``obj_mask`` skips padded objects."""
+        obj = self.pointnet(clouds_n, obj_mask) + self.type_embed[0]
         kp = self.kp_embed(kp_n.flatten(-2)) + self.type_embed[1]
         x = torch.cat([obj, kp.unsqueeze(-2)], dim=-2)
         lab = self.label_embed(label)
@@ -249,7 +257,8 @@ class Predictor(nn.Module):
             timestep = torch.arange(w, device=dev).expand(b, w)
         wdt = self.head.weight.dtype  # bf16 after cast_() (decoding); autocast handles training
         kp_n = ((kp - self.pos_mean) / self.pos_std).to(wdt)
-        x = self.embed(kp_n, ((clouds - self.pos_mean) / self.pos_std).to(wdt), label, timestep)
+        x = self.embed(kp_n, ((clouds - self.pos_mean) / self.pos_std).to(wdt), label, timestep,
+                       obj_mask if self.training else None)
         t_tok = self.cfg.tokens_per_step
         x = x.reshape(b, w * t_tok, -1)
         key_valid = torch.cat([obj_mask, torch.ones_like(obj_mask[..., :1])], dim=-1)

@@ -1,0 +1,37 @@
+# Π_h as in the paper: causal transformer, 6 layers, 8 heads, hidden 512, context L = 16, MSE,
+# Gaussian noise on input keypoints only. Released-code choices in comments (FACTS §1).
+model:
+  context: 16            # code: 8
+  layers: 6
+  heads: 8
+  hidden: 512
+  mlp_ratio: 4
+  pointnet: [64, 128, 256]   # per-point MLP widths before max-pool (code: 512, 512, 512)
+  max_objects: 5
+  num_points: 100
+  vocab: 22              # goal labels 0..21 (trackrl.objects.NUM_LABELS)
+  position: relative     # learned per-head bias on step distance | timestep (code: learned step embedding)
+  max_timestep: 256
+  output: delta          # next = input + Δ | absolute (code)
+train:
+  epochs: 400
+  batch_size: 64         # code: 64
+  window: 128            # steps per training window (>= receptive field layers*(L-1)+1 = 91)
+  lr: 1.0e-4             # code: AdamW 1e-4, wd 0.01
+  weight_decay: 0.01
+  warmup_steps: 500
+  min_lr_ratio: 0.05     # cosine decays to lr * this
+  grad_clip: 1.0
+  loss: mse              # mse | l1 (code)
+  input_noise: 0.01      # σ (metres) on input keypoints; the paper gives no value (code: 0.05)
+  cloud_noise: 0.0       # σ (metres) on cloud points (code: 0.01)
+  random_distractors: 0  # up to this many static random objects per window (code: 2)
+  rotate_z: 0.3          # rad, uniform ± about z through the objects' centroid
+  translate_xy: 0.05     # metres, uniform ± in the table plane
+  bf16: true             # autocast on CUDA
+  seed: 0
+eval:
+  horizons: [5, 10, 20]  # closed-loop drift horizons (steps)
+  stride: 2              # rollout start every this many steps of each validation sequence
+  batch_size: 256        # windows per evaluation forward
+  viz_sequences: 3       # validation sequences drawn on /predictor/rollouts

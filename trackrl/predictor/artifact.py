@@ -1,0 +1,142 @@
+"""The ``predictor`` artifact (stage 2 output), schema version 1, and the functions that make and
+load it.
+
+SCHEMA. File ``<artifacts_dir>/predictor/<key>/predictor.mcap`` with key =
+``cache_key(predictor config group, human_motion digest, SCHEMA_VERSION)``:
+
+* metadata ``trackrl``: stage="predictor", config = the resolved ``predictor`` group (+ ``fps``),
+  upstream = {"human_motion": sha256 of human_motion.mcap}.
+* attachment ``model.pt`` (torch): ``{"model_config": ModelConfig dict, "state_dict": ...}``; the
+  state dict holds the normalisation buffers (pos_mean, pos_std, out_std; table frame, metres).
+* attachment ``normalization.npz``: the same three arrays, for readers without torch.
+* JSON ``/predictor/model_config``: one message, the ModelConfig (context, max_objects, ...).
+* JSON ``/predictor/metrics``: one message: ``eval`` (see :mod:`trackrl.predictor.evaluate`:
+  one_step_mm and drift_mm per method and fingertip), ``timing``, ``table`` (printed text).
+* JSON ``/predictor/train_log``: one message per epoch {epoch, step, train_loss, val_loss}.
+* protobuf ``/predictor/rollouts`` (foxglove.SceneUpdate, frame "table"): validation sequences,
+  true fingertips (green), one-step predictions (red) and object clouds.
+Next to the file: ``predictor_eval.png`` (error bars and drift curves) and ``checkpoint.pt``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from trackrl.artifacts import Artifact, ArtifactWriter, cache_key, cached
+from trackrl.errors import ArtifactError
+from trackrl.predictor.model import ModelConfig, Predictor
+
+STAGE = "predictor"
+SCHEMA_VERSION = 1
+PLOT_NAME = "predictor_eval.png"
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+def stage_key(predictor_cfg: dict, motion_digest: str) -> str:
+    return cache_key(predictor_cfg, motion_digest, SCHEMA_VERSION)
+
+
+def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_dir: Path | None = None,
+                       log=print) -> Artifact:
+    """The stage-2 artifact for ``cfg`` (a ``predictor_train`` config): stage 1 is taken from its
+    cache or built (``data_pipeline.human_motion_artifact``) unless ``motion`` is given, then
+    stage 2 from its cache or trained now (``cfg.force`` retrains; ``cfg.resume`` continues from
+    the key's checkpoint)."""
+    from trackrl.predictor.data import load_motion, open_motion
+    from trackrl.stage import setup_torch, to_dict
+    from trackrl.predictor.train import resolve_device
+
+    if motion is None:
+        from data_pipeline import human_motion_artifact
+        motion = human_motion_artifact(cfg)
+    motion = open_motion(motion)
+    pcfg = to_dict(cfg["predictor"])
+    key = stage_key(pcfg, motion.digest)
+    artifacts_dir = cfg.get("artifacts_dir") or "outputs/artifacts"
+    device = resolve_device(cfg.get("device", "auto"))
+    setup_torch(str(device))
+
+    def make(path: Path) -> None:
+        data = load_motion(motion)
+        train_and_write(pcfg, data, path, key=key, motion_digest=motion.digest, device=device,
+                        resume=bool(cfg.get("resume", True)), tb_dir=tb_dir,
+                        progress=bool(cfg.get("progress", True)), log=log)
+
+    return cached(STAGE, key, artifacts_dir, make, schema_version=SCHEMA_VERSION,
+                  force=bool(cfg.get("force", False)), log=log)
+
+
+def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: str,
+                    device: torch.device, resume: bool, tb_dir: Path | None, progress: bool, log=print):
+    from trackrl.predictor.evaluate import evaluate, format_table, plot, viz_sequences
+    from trackrl.predictor.train import train_predictor
+
+    path = Path(path)
+    model, history, timing = train_predictor(pcfg, data, path.parent / CHECKPOINT_NAME, device=device,
+                                             resume=resume, tb_dir=tb_dir, progress=progress, log=log)
+    data_dev = data.to(device)
+    metrics = evaluate(model, data_dev, pcfg["eval"], timing["window"])
+    table = format_table(metrics)
+    log(table)
+    viz = viz_sequences(model, data_dev, int(pcfg["eval"].get("viz_sequences", 3)))
+    cpu = model.to("cpu")
+    with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION,
+                        config={**pcfg, "fps": data.fps}, upstream={"human_motion": motion_digest},
+                        key=key) as w:
+        w.attach_torch("model.pt", {"model_config": cpu.cfg.to_dict(), "state_dict": cpu.state_dict()})
+        w.attach_arrays("normalization.npz", cpu.normalization())
+        w.write("/predictor/model_config", cpu.cfg.to_dict())
+        w.write("/predictor/metrics", {"eval": metrics, "timing": timing, "table": table})
+        for i, h in enumerate(history):
+            w.write("/predictor/train_log", h, log_time_ns=i)
+        _write_rollouts(w, viz, data.fps)
+    plot(metrics, path.parent / PLOT_NAME, title=f"Π_h ({pcfg['model']['layers']} layers, "
+                                                  f"hidden {pcfg['model']['hidden']})")
+    log(f"[predictor] eval plot -> {path.parent / PLOT_NAME}")
+
+
+def _write_rollouts(w: ArtifactWriter, viz, fps: float) -> None:
+    from trackrl import foxglove
+
+    frame = 0
+    for true, pred, clouds, mask in viz:
+        for t in range(true.shape[0]):
+            t_ns = int(round(frame / fps * 1e9))
+            ents = {"true_fingertips": (true[t], (0.1, 0.8, 0.2, 1.0)),
+                    "predicted_fingertips": (pred[t], (0.9, 0.1, 0.1, 1.0))}
+            for k in np.nonzero(mask)[0]:
+                ents[f"object_{k}"] = (clouds[t, k], foxglove.PALETTE[k % len(foxglove.PALETTE)])
+            w.write_proto("/predictor/rollouts",
+                          foxglove.scene_update(t_ns, ents, sphere_size=0.006, frame_id="table",
+                                                sizes={"true_fingertips": 0.015,
+                                                       "predicted_fingertips": 0.012},
+                                                delete_all=(t == 0)), log_time_ns=t_ns)
+            frame += 1
+        frame += int(fps)
+
+
+def load_predictor(artifact_or_path, device: str | torch.device = "cpu") -> Predictor:
+    """Π_h from a predictor artifact (or its path): eval-mode module on ``device`` with ``.meta``."""
+    art = artifact_or_path if isinstance(artifact_or_path, Artifact) else \
+        Artifact(Path(artifact_or_path), stage=STAGE, schema_version=SCHEMA_VERSION)
+    if art.meta.stage != STAGE or art.meta.schema_version != SCHEMA_VERSION:
+        raise ArtifactError(f"{art.path}: is a '{art.meta.stage}' v{art.meta.schema_version} artifact, "
+                            f"expected '{STAGE}' v{SCHEMA_VERSION}")
+    blob = art.torch("model.pt")
+    try:
+        model = Predictor(ModelConfig.from_dict(blob["model_config"]))
+        model.load_state_dict(blob["state_dict"])
+    except (KeyError, RuntimeError) as e:
+        raise ArtifactError(f"{art.path}: model.pt does not match this trackrl's predictor ({e})") from e
+    return model.to(device).eval()
+
+
+def metrics(artifact: Artifact) -> dict:
+    msgs = list(artifact.messages("/predictor/metrics"))
+    if not msgs:
+        raise ArtifactError(f"{artifact.path}: no /predictor/metrics message")
+    return json.loads(json.dumps(msgs[0]))

@@ -1,0 +1,156 @@
+"""Validation metrics of Π_h, in millimetres per fingertip, against two baselines on the same steps.
+
+* one-step error: ‖k̂_{t+1} − k_{t+1}‖ for every validation step t ≥ 1 that has a target, next to
+  constant position (k̂ = k_t) and constant velocity (k̂ = 2k_t − k_{t−1});
+* closed-loop drift: from starts t0 (every ``stride`` steps) the model is fed the true stream up
+  to t0 and then its own predictions; the error at step H (5, 10, 20) after t0, next to the
+  baselines extrapolated from t0. Rollouts run through :class:`IncrementalPredictor`, the decoder
+  the RL loop uses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from trackrl.predictor.data import MotionData, clouds_at, gather, tile_windows
+from trackrl.predictor.incremental import IncrementalPredictor
+from trackrl.predictor.model import Predictor
+
+FINGERS = ("thumb", "index", "middle", "ring", "little")
+METHODS = ("model", "constant_position", "constant_velocity")
+
+
+@torch.no_grad()
+def one_step_errors(model: Predictor, data: MotionData, seqs: torch.Tensor, window: int,
+                    batch_size: int = 256) -> dict:
+    r = model.cfg.receptive_field
+    windows = tile_windows(data, seqs, window, r)
+    dev = data.fingertips.device
+    sums = {k: torch.zeros(5, device=dev) for k in METHODS}
+    count = 0
+    for i in range(0, windows.shape[0], batch_size):
+        b = gather(data, windows[i:i + batch_size].to(dev), window, r)
+        pred = model(b.kp, b.clouds, b.obj_mask, b.label, timestep=b.timestep)
+        m = b.score & b.has_prev
+        for k, p in zip(METHODS, (pred, b.kp, 2 * b.kp - b.prev)):
+            sums[k] += (p - b.target).norm(dim=-1)[m].sum(0)
+        count += int(m.sum())
+    return {k: (v / max(count, 1) * 1000).tolist() for k, v in sums.items()} | {"steps": count}
+
+
+@torch.no_grad()
+def drift_errors(model: Predictor, data: MotionData, seqs: torch.Tensor, horizons, stride: int = 2,
+                 max_envs: int = 4096) -> dict:
+    """Closed-loop error curves [Hmax] per method (mean over fingertips) and per-fingertip errors at
+    each horizon; horizons longer than every validation sequence allows are left out."""
+    hmax = max(horizons)
+    pairs = [(s, t0) for s in seqs.tolist() for t0 in range(1, int(data.lengths[s]) - hmax, stride)]
+    if not pairs:
+        return {"rollouts": 0, "horizons": {}, "curves": {}}
+    dev = data.fingertips.device
+    errs = {k: [] for k in METHODS}
+    for c in range(0, len(pairs), max_envs):
+        chunk = torch.tensor(pairs[c:c + max_envs], device=dev)
+        seq, t0 = chunk[:, 0], chunk[:, 1]
+        base, n, rows = data.seq_start[seq], data.lengths[seq], data.seq_rows[seq]
+        fp = data.fingertips
+        inc = IncrementalPredictor(model, len(chunk), dev)
+        err = torch.zeros(len(chunk), hmax, 5, device=dev)
+        prev_pred = torch.zeros(len(chunk), 5, 3, device=dev)
+        for j in range(int(t0.max()) + hmax):
+            frame = base + torch.clamp(torch.full_like(n, j), max=n - 1)
+            feed = torch.where((j <= t0)[:, None, None], fp[frame], prev_pred)
+            pred = inc.step(feed, clouds_at(data, frame[:, None], rows)[:, 0], rows >= 0, data.seq_goal[seq])
+            h = j + 1 - t0
+            ok = (h >= 1) & (h <= hmax)
+            truth = fp[base + torch.clamp(torch.full_like(n, j + 1), max=n - 1)]
+            err[ok, (h[ok] - 1)] = (pred - truth).norm(dim=-1)[ok]
+            prev_pred = pred
+        k0, km1 = fp[base + t0], fp[base + t0 - 1]
+        steps = torch.arange(1, hmax + 1, device=dev)
+        truth = fp[(base + t0)[:, None] + steps[None]]                           # [N, H, 5, 3]
+        cp = (k0[:, None] - truth).norm(dim=-1)
+        cv = (k0[:, None] + steps[None, :, None, None] * (k0 - km1)[:, None] - truth).norm(dim=-1)
+        for k, e in zip(METHODS, (err, cp, cv)):
+            errs[k].append(e)
+    errs = {k: torch.cat(v) * 1000 for k, v in errs.items()}                    # [R, H, 5] mm
+    return {"rollouts": len(pairs),
+            "horizons": {str(h): {k: e[:, h - 1].mean(0).tolist() for k, e in errs.items()} for h in horizons},
+            "curves": {k: e.mean(dim=(0, 2)).tolist() for k, e in errs.items()}}
+
+
+def evaluate(model: Predictor, data: MotionData, ecfg: dict, window: int) -> dict:
+    val = data.sequences(1)
+    if val.numel() == 0:
+        return {"split": "val", "sequences": 0}
+    return {"split": "val", "sequences": int(val.numel()),
+            "one_step_mm": one_step_errors(model, data, val, window, int(ecfg.get("batch_size", 256))),
+            "drift_mm": drift_errors(model, data, val, list(ecfg["horizons"]), int(ecfg.get("stride", 2)))}
+
+
+def format_table(metrics: dict) -> str:
+    if not metrics.get("sequences"):
+        return "no validation sequences: nothing evaluated"
+    one = metrics["one_step_mm"]
+    lines = [f"one-step error on {metrics['sequences']} validation sequences ({one['steps']} steps), mm",
+             f"{'':20s}" + "".join(f"{f:>8s}" for f in FINGERS) + f"{'mean':>8s}"]
+    for k in METHODS:
+        lines.append(f"{k:20s}" + "".join(f"{v:8.2f}" for v in one[k]) + f"{np.mean(one[k]):8.2f}")
+    d = metrics["drift_mm"]
+    if d["horizons"]:
+        hs = list(d["horizons"])
+        lines.append(f"closed-loop drift ({d['rollouts']} rollouts): mean error at step H, mm")
+        lines.append(f"{'':20s}" + "".join(f"{'H=' + h:>8s}" for h in hs))
+        for k in METHODS:
+            lines.append(f"{k:20s}" + "".join(f"{np.mean(d['horizons'][h][k]):8.2f}" for h in hs))
+    else:
+        lines.append("closed-loop drift: no validation sequence is long enough")
+    return "\n".join(lines)
+
+
+def plot(metrics: dict, path, title: str = "") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    if metrics.get("sequences"):
+        one = metrics["one_step_mm"]
+        x = np.arange(6)
+        for i, k in enumerate(METHODS):
+            a.bar(x + (i - 1) * 0.27, list(one[k]) + [np.mean(one[k])], 0.27, label=k)
+        a.set_xticks(x, list(FINGERS) + ["mean"])
+        a.set_ylabel("one-step error (mm)")
+        a.legend()
+        for k, curve in metrics["drift_mm"]["curves"].items():
+            b.plot(np.arange(1, len(curve) + 1), curve, label=k)
+        b.set_xlabel("closed-loop step H")
+        b.set_ylabel("mean fingertip error (mm)")
+        b.legend()
+    fig.suptitle(title or "Π_h on the validation split")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+@torch.no_grad()
+def viz_sequences(model: Predictor, data: MotionData, count: int):
+    """[(true [n,5,3], predicted one-step [n,5,3] aligned to the same frames, clouds [n,K,P,3],
+    mask [K])] for the first ``count`` validation sequences (prediction of frame t made at t-1)."""
+    out = []
+    for s in data.sequences(1)[:count].tolist():
+        n = int(data.lengths[s])
+        if n < 2:
+            continue
+        w = torch.tensor([[s, 0]], device=data.fingertips.device)
+        b = gather(data, w, n - 1, model.cfg.receptive_field)
+        pred = model(b.kp, b.clouds, b.obj_mask, b.label, timestep=b.timestep)[0]
+        true = data.fingertips[int(data.seq_start[s]):int(data.seq_start[s + 1])]
+        pred = torch.cat([true[:1], pred])  # frame 0 has no prediction: show the truth
+        clouds = clouds_at(data, torch.arange(int(data.seq_start[s]), int(data.seq_start[s + 1]),
+                                              device=true.device)[None], data.seq_rows[s:s + 1])[0]
+        out.append((true.cpu().numpy(), pred.cpu().numpy(), clouds.cpu().numpy(),
+                    (data.seq_rows[s] >= 0).cpu().numpy()))
+    return out
