@@ -1,0 +1,7 @@
+# The privileged dense reward (IsaacGymEnvs AllegroKuka terms, FACTS §2) adapted per task: the task
+# yaml's `dense_terms`, plus the energy penalty on every preset (envs/rewards.py documents the schema).
+scale: 1.0
+task_terms: ${task.dense_terms}
+terms:
+  energy_arm: {func: "envs.rewards:joint_speed_l1", weight: -0.003, params: {part: arm}}
+  energy_hand: {func: "envs.rewards:joint_speed_l1", weight: -0.0003, params: {part: hand}}

@@ -1,0 +1,17 @@
+# Cabinet (envs/tasks/cabinet.py): pull the drawer open by its handle.
+name: cabinet
+num_points: 100
+cloud_seed: 0
+table_half: [0.5, 0.5]
+cabinet: {pos: [0.40, 0.0], yaw: 0.0, width: 0.40, height: 0.30, depth: 0.45, drawer_height: 0.12, travel: 0.40}
+success_opening: 0.32   # m (released code)
+hold_seconds: 0.5       # 10 control steps
+randomize:
+  arm_noise: 0.05
+dense_terms:
+  approach: {func: "envs.rewards:FingertipDelta", weight: 50.0}
+  grasp_handle: {func: "envs.rewards:handle_grasp", weight: 1.0, params: {radius: 0.05}}
+  opening: {func: "envs.rewards:OpeningProgress", weight: 500.0}
+  success_bonus: {func: "envs.rewards:near_goal", weight: 100.0}   # 1000 / success steps (10)
+task_terms:
+  drawer: {func: "envs.rewards:drawer_open", weight: 10.0, params: {limit: 0.32, bonus: 1.0}}

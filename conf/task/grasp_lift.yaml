@@ -1,0 +1,29 @@
+# Grasp and Lift (envs/tasks/grasp_lift.py). Frame: table top z = 0, robot base at x = -0.45.
+name: grasp_lift
+objects: [005_tomato_soup_can, 061_foam_brick, 009_gelatin_box, 010_potted_meat_can, 008_pudding_box, 007_tuna_fish_can]
+collision: hull          # hull (convex hull of the YCB mesh) | box (its oriented bounding box)
+hull_max_vertices: 64
+num_points: 100          # cloud points per object (trackrl.objects.surface_points)
+cloud_seed: 0
+table_half: [0.5, 0.5]   # 1 m x 1 m table; off-table failure outside it
+spawn_low: [-0.10, -0.12]
+spawn_high: [0.10, 0.12]
+goal_height: 0.45        # m, COM height of the goal (released code)
+success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
+lift_height: 0.10        # m above the resting COM height: "lifted"
+hold_seconds: 2.5        # released code 50 steps = 2.5 s (paper: 5 s)
+randomize:
+  arm_noise: 0.05        # rad, uniform on the arm's initial joints
+  friction_scale: [0.8, 1.2]
+  mass_scale: [0.8, 1.2]
+# AllegroKuka dense terms (FACTS §2); weights as in IsaacGymEnvs.
+dense_terms:
+  fingertip_delta: {func: "envs.rewards:FingertipDelta", weight: 50.0}
+  lift: {func: "envs.rewards:lift_height", weight: 20.0, params: {offset: 0.05, max_height: 0.5}}
+  lift_bonus: {func: "envs.rewards:LiftBonus", weight: 300.0, params: {threshold: 0.15}}
+  keypoint_delta: {func: "envs.rewards:GoalDelta", weight: 200.0}
+  success_bonus: {func: "envs.rewards:near_goal", weight: 20.0}   # 1000 / success steps (50)
+# The paper's sparse reward (+ the released code's near-goal bonus).
+task_terms:
+  goal_progress: {func: "envs.rewards:GoalProgress", weight: 2000.0}
+  near_goal: {func: "envs.rewards:near_goal", weight: 200.0}

@@ -1,0 +1,325 @@
+"""TrackEnv: the four tasks x every robot as one batched mujoco-warp env implementing rsl-rl's VecEnv.
+
+Stage boundary (what rsl-rl and the PPO stage use)::
+
+    env = TrackEnv(cfg)            # cfg: composed conf/env.yaml (task, robot, sim, reward, num_envs,
+                                   #      device, seed); or make_env(overrides=["task=cabinet", ...])
+    obs = env.get_observations()   # TensorDict {policy [N,Dp], cloud [N,O*P*3], critic [N,Dc]}
+    obs, rew, dones, extras = env.step(actions)   # actions [N, num_actions] in [-1, 1]
+        rew [N] float, dones [N] bool (terminated | timed out | non-finite reset),
+        extras["time_outs"] [N] bool (episode-length ends: bootstrapped by PPO),
+        extras["log"] {str: scalar tensor} (success rate, failure reasons, reward terms).
+    attributes: num_envs, num_actions, max_episode_length, episode_length_buf [N] long, device, cfg,
+        keypoints [N,5,3] (the robot's fingertips in the human layout thumb..little), keypoint_rewarded
+        [5] bool, object_clouds [N,O,P,3], object_mask [N,O], goal_label [N] long, task (its state:
+        envs/tasks/base.py), on_reset(fn(env_ids)) to register per-world reset callbacks.
+
+Observation groups: :mod:`envs.observations`. Rewards: :mod:`envs.rewards`.
+
+Physics: ``sim.decimation`` mujoco-warp steps per control step, captured in one warp graph
+(``wp.ScopedCapture``; CPU and CUDA alike). Torch sees mjwarp arrays zero-copy (``wp.to_torch``).
+Contacts/constraints: ``sim.nconmax``/``sim.njmax`` per world. After every control step a world whose
+state is non-finite or whose constraint rows (``nefc > njmax``) or contacts overflowed is reset and
+counted in ``extras["log"]["Episode/nonfinite_resets"]``; it gets reward 0, and the observations
+are NaN-scrubbed, so nothing non-finite reaches another world or the learner. Resets by mask write
+only those worlds' rows (qpos/qvel/ctrl/mocap and per-world model fields).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco_warp as mjw
+import numpy as np
+import torch
+import warp as wp
+from rsl_rl.env import VecEnv
+
+from envs import observations, physics
+from envs.rewards import RewardManager
+from envs.robots import load_robot
+from envs.tasks import scene
+from envs.tasks.base import FAILURES
+from envs.tasks.registry import make_task
+from trackrl.errors import ConfigError
+from trackrl.stage import compose, to_dict
+
+PER_WORLD_FIELDS = scene.GEOM_FIELDS + scene.BODY_FIELDS + ("geom_friction",)
+
+
+def make_env(overrides=(), config_name: str = "env") -> "TrackEnv":
+    """Compose ``conf/<config_name>.yaml`` with Hydra overrides and build the env."""
+    return TrackEnv(compose(config_name, overrides))
+
+
+def _warp_device(device: str) -> str:
+    device = str(device)
+    if device == "cpu":
+        return "cpu"
+    if device.startswith("cuda"):
+        dev = device if ":" in device else "cuda:0"
+        if not torch.cuda.is_available() or wp.get_cuda_device_count() == 0:
+            raise ConfigError(f"device={device!r}: no CUDA device here (torch sees "
+                              f"{torch.cuda.device_count()}, warp {wp.get_cuda_device_count()}); use device=cpu")
+        if int(dev.split(":")[1]) >= wp.get_cuda_device_count():
+            raise ConfigError(f"device={device!r}: only {wp.get_cuda_device_count()} CUDA device(s)")
+        return dev
+    raise ConfigError(f"device={device!r} is not a device; use 'cpu' or 'cuda[:N]'")
+
+
+class TrackEnv(VecEnv):
+    def __init__(self, cfg):
+        self.cfg = to_dict(cfg)
+        c = self.cfg
+        for key in ("task", "robot", "sim", "reward"):
+            if key not in c:
+                raise ConfigError(f"env config: missing group '{key}' (compose conf/env.yaml)")
+        self.num_envs = int(c.get("num_envs", 1))
+        if self.num_envs < 1:
+            raise ConfigError(f"num_envs={self.num_envs}: need at least one world")
+        wdev = _warp_device(c.get("device", "cpu"))
+        self.device = torch.device(wdev)
+        self.wp_device = wp.get_device(wdev)
+        sim = c["sim"]
+        self.decimation = int(sim.get("decimation", physics.CONTROL_DECIMATION))
+        self.sim_dt = float(sim.get("dt", physics.TIMESTEP))
+        self.control_dt = self.sim_dt * self.decimation
+        self.max_episode_length = int(c.get("episode_length", 600))
+        self.gen = torch.Generator(device=self.device)
+        self.gen.manual_seed(int(c.get("seed", 0)))
+
+        self.robot = load_robot(c["robot"])
+        self.task = make_task(c["task"])
+        self.spec = mujoco.MjSpec()
+        physics.apply_options(self.spec)
+        self.spec.option.timestep = self.sim_dt
+        self.robot.attach_to(self.spec)
+        self.task.build(self.spec)
+        try:
+            self.mj_model = self.spec.compile()
+        except Exception as e:
+            raise ConfigError(f"task={self.task.name} robot={self.robot.name}: scene does not compile: {e}") from None
+        self._setup_sim(sim)
+        self._bind_robot()
+        self._callbacks = []
+        self.task.bind(self)
+        self.goal_label = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self.object_mask = torch.ones(self.num_envs, self.task.num_objects, dtype=torch.bool, device=self.device)
+        self.object_clouds = torch.zeros(self.num_envs, self.task.num_objects,
+                                         self.task.cloud_local.shape[2], 3, device=self.device)
+        self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self._log = {f"Episode/{k}": torch.tensor(0.0, device=self.device) for k in
+                     ("success", "fail_off_table", "fail_timeout", "nonfinite_resets", "length")}
+        self.reset_all()
+        self.rewards = RewardManager(self, c["reward"])
+        self._log.update({f"Episode_Reward/{n}": torch.tensor(0.0, device=self.device)
+                          for n in self.rewards.names})
+
+    # ---------------------------------------------------------------- setup
+    def _setup_sim(self, sim: dict) -> None:
+        n, m = self.num_envs, self.mj_model
+        self.nconmax, self.njmax = int(sim.get("nconmax", 64)), int(sim.get("njmax", 512))
+        with wp.ScopedDevice(self.wp_device):
+            self.m = mjw.put_model(m, batch_sizes={f: n for f in PER_WORLD_FIELDS})
+            self.m.opt.warn_overflow = 0  # overflow is detected per world and reset (see docstring)
+            host = mujoco.MjData(m)
+            mujoco.mj_forward(m, host)
+            self.d = mjw.put_data(m, host, nworld=n, nconmax=self.nconmax, njmax=self.njmax)
+            self._reset_mask = wp.zeros(n, dtype=bool)
+            mjw.step(self.m, self.d)  # compile kernels outside the capture
+            mjw.fwd_kinematics(self.m, self.d)
+            mjw.reset_data(self.m, self.d, reset=self._reset_mask)
+            self.graph = self.reset_graph = None
+            if bool(sim.get("capture", True)):
+                with wp.ScopedCapture() as cap:
+                    self._physics()
+                self.graph = cap.graph
+        t = wp.to_torch
+        d = self.d
+        self.qpos, self.qvel, self.ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
+        self.qacc_warmstart, self.mocap_pos = t(d.qacc_warmstart), t(d.mocap_pos)
+        self.xpos, self.xquat, self.xipos = t(d.xpos), t(d.xquat), t(d.xipos)
+        self.xmat, self.geom_xpos, self.site_xpos = t(d.xmat), t(d.geom_xpos), t(d.site_xpos)
+        self._nefc, self._nacon = t(d.nefc), t(d.nacon)
+        self._con_world = t(d.contact.worldid)
+        self._reset_mask_t = t(self._reset_mask)
+
+    def _physics(self) -> None:
+        for _ in range(self.decimation):
+            mjw.step(self.m, self.d)
+
+    def _bind_robot(self) -> None:
+        r, m, dev = self.robot, self.mj_model, self.device
+        ids = lambda names, fn: torch.tensor([fn(n) for n in names], dtype=torch.long, device=dev)
+        joints = r.arm_joints + r.hand_joints
+        self.robot_qadr = ids(joints, lambda n: m.joint(n).qposadr[0])
+        self.robot_vadr = ids(joints, lambda n: m.joint(n).dofadr[0])
+        self.n_arm_joints = len(r.arm_joints)
+        self.act_ids = ids(r.actuators, lambda n: m.actuator(n).id)
+        self.num_actions = r.num_actions
+        self.n_arm = len(r.arm_actuators)
+        self.palm_id = m.body(r.palm_body).id
+        self.site_ids = ids(r.keypoint_sites, lambda n: m.site(n).id)
+        self.kp_weights = torch.as_tensor(r.keypoint_matrix(), dtype=torch.float32, device=dev)
+        self.keypoint_rewarded = torch.tensor(r.rewarded, dtype=torch.bool, device=dev)
+        self.home_qpos = torch.as_tensor(m.qpos0, dtype=torch.float32, device=dev).clone()
+        for j, v in r.home_qpos.items():
+            self.home_qpos[m.joint(j).qposadr[0]] = v
+        self.home_ctrl = torch.as_tensor(r.home_ctrl(), dtype=torch.float32, device=dev)
+        self.ctrl_low = torch.as_tensor(r.ctrl_range[:, 0], dtype=torch.float32, device=dev)
+        self.ctrl_high = torch.as_tensor(r.ctrl_range[:, 1], dtype=torch.float32, device=dev)
+        self.arm_target = self.home_ctrl[: self.n_arm].repeat(self.num_envs, 1)
+        self.prev_action = torch.zeros(self.num_envs, self.num_actions, device=dev)
+        dr = self.cfg["task"].get("randomize", {})
+        self.dr = {"arm_noise": float(dr.get("arm_noise", 0.0)),
+                   "friction": tuple(dr.get("friction_scale", (1.0, 1.0))),
+                   "mass": tuple(dr.get("mass_scale", (1.0, 1.0)))}
+
+    # ------------------------------------------------ per-world model access
+    def model_view(self, field: str) -> torch.Tensor:
+        """Zero-copy torch view of a per-world model field ([N, ...])."""
+        return wp.to_torch(getattr(self.m, field))
+
+    def variant_table(self, assets, num_slots, collision):
+        return scene.variant_table(self.spec, assets, num_slots, collision)
+
+    def write_object_variants(self, ids, geom_ids, body_ids, table, choice, base_friction) -> None:
+        """Worlds ``ids`` get objects ``choice`` [n, O] in the slots (mesh + its constants), with the
+        friction/mass domain randomisation applied on top."""
+        n = len(ids)
+        fr = self._scale(self.dr["friction"], n)
+        ms = self._scale(self.dr["mass"], n)
+        for k, (g, b) in enumerate(zip(geom_ids, body_ids)):
+            c = choice[:, k]
+            for f in scene.GEOM_FIELDS:
+                view = self.model_view(f)
+                view[ids, g] = table[f][c].reshape(view[ids, g].shape).to(view.dtype)
+            for f in scene.BODY_FIELDS:
+                view = self.model_view(f)
+                val = table[f][c].reshape(view[ids, b].shape).to(view.dtype)
+                if f in ("body_mass", "body_inertia", "body_subtreemass"):
+                    val = val * ms.reshape(-1, *([1] * (val.dim() - 1)))
+                view[ids, b] = val
+            view = self.model_view("geom_friction")
+            view[ids, g] = base_friction[k] * fr[:, None]
+
+    def _scale(self, rng, n):
+        lo, hi = float(rng[0]), float(rng[1])
+        return lo + (hi - lo) * torch.rand(n, generator=self.gen, device=self.device)
+
+    # ------------------------------------------------------------- derived
+    @property
+    def robot_qpos(self):
+        return self.qpos[:, self.robot_qadr]
+
+    @property
+    def robot_qvel(self):
+        return self.qvel[:, self.robot_vadr]
+
+    @property
+    def palm_pos(self):
+        return self.xpos[:, self.palm_id]
+
+    @property
+    def palm_quat(self):
+        return self.xquat[:, self.palm_id]
+
+    def joint_speed(self, part: str) -> torch.Tensor:
+        v = self.robot_qvel
+        if part == "arm":
+            return v[:, : self.n_arm_joints]
+        if part == "hand":
+            return v[:, self.n_arm_joints:]
+        raise ConfigError(f"joint_speed: part must be 'arm' or 'hand', got {part!r}")
+
+    def _update_keypoints(self) -> None:
+        self.keypoints = torch.einsum("ks,nsc->nkc", self.kp_weights, self.site_xpos[:, self.site_ids])
+
+    # --------------------------------------------------------------- reset
+    def on_reset(self, fn) -> None:
+        """Register ``fn(env_ids)``: called after worlds ``env_ids`` reset (stateful terms, predictor)."""
+        self._callbacks.append(fn)
+
+    def reset_all(self) -> None:
+        self._reset(torch.arange(self.num_envs, device=self.device))
+
+    def reset(self):  # rsl-rl compatibility: full reset, returns observations
+        self.reset_all()
+        return self.get_observations(), {}
+
+    def _reset(self, ids: torch.Tensor) -> None:
+        if len(ids) == 0:
+            return
+        self._reset_mask_t.zero_()
+        self._reset_mask_t[ids] = True
+        with wp.ScopedDevice(self.wp_device):
+            mjw.reset_data(self.m, self.d, reset=self._reset_mask)  # only the masked worlds
+        q = self.home_qpos.repeat(len(ids), 1)
+        noise = self.dr["arm_noise"] * (2 * torch.rand(len(ids), self.n_arm_joints, generator=self.gen,
+                                                        device=self.device) - 1)
+        q[:, self.robot_qadr[: self.n_arm_joints]] += noise
+        self.qpos[ids] = q
+        ctrl = self.home_ctrl.repeat(len(ids), 1)
+        ctrl[:, : self.n_arm] = torch.clamp(ctrl[:, : self.n_arm] + noise[:, : self.n_arm],
+                                            self.ctrl_low[: self.n_arm], self.ctrl_high[: self.n_arm])
+        self.ctrl[ids[:, None], self.act_ids] = ctrl
+        self.arm_target[ids] = ctrl[:, : self.n_arm]
+        self.prev_action[ids] = 0.0
+        self.episode_length_buf[ids] = 0
+        self.task.reset(self, ids)
+        with wp.ScopedDevice(self.wp_device):
+            mjw.fwd_kinematics(self.m, self.d)  # a function of qpos only: other worlds unchanged
+        self._update_keypoints()
+        self.task.after_reset(self, ids)
+        if hasattr(self, "rewards"):
+            self._log.update(self.rewards.reset(ids))
+        for fn in self._callbacks:
+            fn(ids)
+
+    # ---------------------------------------------------------------- step
+    def get_observations(self):
+        return observations.compute_observations(self)
+
+    def step(self, actions: torch.Tensor):
+        a = torch.nan_to_num(actions.to(self.device, torch.float32), 0.0).clamp(-1.0, 1.0)
+        ctrl = self.robot.action_to_ctrl(a, self.arm_target, dt=self.control_dt)
+        self.arm_target = ctrl[:, : self.n_arm]
+        self.ctrl[:, self.act_ids] = ctrl
+        with wp.ScopedDevice(self.wp_device):
+            if self.graph is not None:
+                wp.capture_launch(self.graph)
+            else:
+                self._physics()
+        self.prev_action = a
+        self.episode_length_buf += 1
+        bad = self._bad_worlds()
+        self._update_keypoints()
+        self.task.update(self)
+        rew = self.rewards.compute(~bad)
+        time_out = self.episode_length_buf >= self.max_episode_length
+        terminated = self.task.success | (self.task.failure > 0) | bad
+        dones = terminated | time_out
+        ids = dones.nonzero(as_tuple=False).flatten()
+        if len(ids):
+            self._episode_log(ids, bad, time_out & ~terminated)
+        self._log["Episode/nonfinite_resets"] = bad.sum().float()
+        self._reset(ids)
+        extras = {"time_outs": time_out & ~terminated, "log": dict(self._log)}
+        return self.get_observations(), rew, dones, extras
+
+    def _bad_worlds(self) -> torch.Tensor:
+        finite = torch.isfinite(self.qpos).all(1) & torch.isfinite(self.qvel).all(1)
+        over = self._nefc > self.njmax
+        # contacts share one pool of nconmax*N: on overflow, blame the worlds over their share
+        idx = torch.arange(self._con_world.shape[0], device=self.device)
+        used = (idx < self._nacon[0]).float()
+        counts = torch.zeros(self.num_envs, device=self.device).scatter_add_(
+            0, self._con_world.long().clamp(0, self.num_envs - 1), used)
+        over |= (self._nacon[0] > self._con_world.shape[0]) & (counts >= self.nconmax)
+        return ~finite | over
+
+    def _episode_log(self, ids, bad, time_out) -> None:
+        t = self.task
+        self._log["Episode/success"] = t.success[ids].float().mean()
+        self._log["Episode/fail_off_table"] = (t.failure[ids] == FAILURES.index("off_table")).float().mean()
+        self._log["Episode/fail_timeout"] = time_out[ids].float().mean()
+        self._log["Episode/length"] = self.episode_length_buf[ids].float().mean()

@@ -1,0 +1,67 @@
+"""Observation groups of :class:`envs.env.TrackEnv` (the env's stage boundary for rsl-rl).
+
+rsl-rl concatenates each group into one flat [N, D] tensor, so there are three keys:
+
+``policy`` [N, Dp] — what the actor sees besides the clouds, in this order:
+    robot joint positions (arm then hand joints, rad)        n_q = len(arm_joints + hand_joints)
+    robot joint velocities (same order, rad/s)                n_q
+    previous action (arm then hand, [-1, 1])                  num_actions
+    palm pose: position (3, m, table frame) + quaternion (4, w x y z)
+    goal label one-hot (NUM_LABELS = 22: 0 none, 1..21 DexYCB ids)
+    Dp = 2 n_q + num_actions + 7 + 22.
+``cloud`` [N, O*P*3] — O object clouds of P points (``trackrl.objects.surface_points``, the same
+    points stage 1 uses) moved by the current object poses, world (table) frame, flattened object-
+    major (object, point, xyz). O = the task's object slots (grasp 1, clutter 3 with the target first,
+    throw 1, cabinet 1: points on the drawer handle and front panel).
+``critic`` [N, Dc] — privileged state for the asymmetric critic:
+    per object slot: position (3), quaternion (4), linear velocity (3), angular velocity (3)   13 O
+    fingertip-to-target distances (5, human slot order; target = object COM / handle)          5
+    goal position (3)                                                                          3
+    drawer opening and its velocity (2; zeros without a drawer)                                2
+    Dc = 13 O + 10.  (The PPO stage feeds the critic ``[policy, critic]`` and the cloud.)
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+
+from trackrl.objects import NUM_LABELS
+
+
+def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Rotate vectors ``v`` [..., 3] by unit quaternions ``q`` [..., 4] (w, x, y, z), broadcasting."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2.0 * torch.cross(u.expand_as(v), v, dim=-1)
+    return v + w * t + torch.cross(u.expand_as(v), t, dim=-1)
+
+
+def policy_obs(env) -> torch.Tensor:
+    onehot = torch.nn.functional.one_hot(env.goal_label, NUM_LABELS).to(env.qpos.dtype)
+    return torch.cat([env.robot_qpos, env.robot_qvel, env.prev_action, env.palm_pos, env.palm_quat,
+                      onehot], dim=-1)
+
+
+def cloud_obs(env) -> torch.Tensor:
+    return env.object_clouds.reshape(env.num_envs, -1)
+
+
+def critic_obs(env) -> torch.Tensor:
+    t = env.task
+    per_obj = torch.cat([t.object_pos, t.object_quat, t.object_linvel, t.object_angvel], dim=-1)
+    return torch.cat([per_obj.reshape(env.num_envs, -1), t.fingertip_dist, t.goal_pos,
+                      t.drawer_state], dim=-1)
+
+
+def observation_sizes(env) -> dict[str, int]:
+    n_q = env.robot_qpos.shape[1]
+    o, p = env.object_clouds.shape[1:3]
+    return {"policy": 2 * n_q + env.num_actions + 7 + NUM_LABELS, "cloud": o * p * 3,
+            "critic": 13 * o + 10}
+
+
+def compute_observations(env) -> TensorDict:
+    obs = {"policy": policy_obs(env), "cloud": cloud_obs(env), "critic": critic_obs(env)}
+    # a world that just went non-finite is reset before this, but never let a NaN reach the learner
+    obs = {k: torch.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0) for k, v in obs.items()}
+    return TensorDict(obs, batch_size=[env.num_envs], device=env.device)

@@ -1,0 +1,202 @@
+"""Reward terms and the reward manager.
+
+A term is a plain function ``f(env, **params) -> Tensor[N]`` or, when it keeps per-world state, a
+class instantiated as ``Term(env, **params)``, called as ``term(env)``, with ``reset(env_ids)``.
+The reward is ``scale * sum_i weight_i * term_i(env)``. Config (``conf/reward/<preset>.yaml``)::
+
+    reward:
+      scale: 1.0
+      task_terms: ${task.dense_terms}     # the task's own terms (its yaml defines dense/task sets)
+      terms:                              # preset-wide terms; a name here overrides task_terms
+        energy_arm: {func: envs.rewards:joint_speed_l1, weight: -0.003, params: {part: arm}}
+
+``func`` is "module:attr" (any importable term: the PPO stage adds its tracking term this way).
+Terms read the task state documented in :mod:`envs.tasks.base` (``env.task.lifted`` ...).
+``extras["log"]["Episode_Reward/<name>"]``: mean over the episodes that ended of each weighted
+term's episode sum.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import torch
+
+from trackrl.errors import ConfigError
+
+
+# ------------------------------------------------------------------ terms (plain functions)
+def joint_speed_l1(env, part: str) -> torch.Tensor:
+    """Energy: sum |q_dot| over the robot's ``arm`` or ``hand`` joints (weight < 0 in config)."""
+    return env.joint_speed(part).abs().sum(-1)
+
+
+def lift_height(env, offset: float = 0.05, max_height: float = 0.5) -> torch.Tensor:
+    """AllegroKuka lifting reward: clip(offset + z - z0, 0, max) before the object counts as lifted."""
+    t = env.task
+    z = t.target_pos[:, 2] - t.target_init_pos[:, 2]
+    return (offset + z).clamp(0.0, max_height) * (~t.lifted)
+
+
+def near_goal(env) -> torch.Tensor:
+    """1 while the task's goal condition holds (object at the goal / in the bin / drawer open)."""
+    return env.task.near_goal.float()
+
+
+def handle_grasp(env, radius: float = 0.05) -> torch.Tensor:
+    """Fraction of the rewarded fingertips within ``radius`` of the target (cabinet: the handle)."""
+    close = (env.task.fingertip_dist < radius) & env.keypoint_rewarded
+    return close.float().sum(-1) / env.keypoint_rewarded.float().sum()
+
+
+def drawer_open(env, limit: float = 0.32, bonus: float = 1.0) -> torch.Tensor:
+    """The paper's cabinet task reward: x * (1 + bonus * [x >= limit]), x = drawer opening (m)."""
+    x = env.task.drawer_opening
+    return x * (1.0 + bonus * (x >= limit).float())
+
+
+# ------------------------------------------------------------------ stateful terms (classes)
+class _PerWorld:
+    """A term that remembers one value per world, re-initialised from ``current`` at reset."""
+
+    def __init__(self, env):
+        self.env = env
+        self.last = self.current(env).clone()
+
+    def current(self, env) -> torch.Tensor:
+        raise NotImplementedError
+
+    def reset(self, env_ids: torch.Tensor) -> None:
+        self.last[env_ids] = self.current(self.env)[env_ids]
+
+
+class GoalProgress(_PerWorld):
+    """The paper's sparse reward: (lifted) * ReLU(d_{t-1} - d_t), d = target-to-goal distance."""
+
+    def current(self, env):
+        return env.task.goal_dist
+
+    def __call__(self, env):
+        d = self.current(env)
+        r = (self.last - d).clamp(min=0.0) * env.task.lifted
+        self.last = d.clone()
+        return r
+
+
+class GoalDelta(_PerWorld):
+    """AllegroKuka keypoint-delta after lift: improvement of the closest goal distance so far."""
+
+    def current(self, env):
+        return env.task.goal_dist
+
+    def __call__(self, env):
+        d = self.current(env)
+        lifted = env.task.lifted
+        r = (self.last - d).clamp(0.0, 100.0) * lifted
+        self.last = torch.where(lifted, torch.minimum(self.last, d), self.last)
+        return r
+
+
+class FingertipDelta(_PerWorld):
+    """AllegroKuka fingertip-delta: improvement of each rewarded fingertip's closest distance to the
+    target so far, summed, before lift (cabinet: the approach to the handle; nothing lifts there)."""
+
+    def current(self, env):
+        return env.task.fingertip_dist
+
+    def __call__(self, env):
+        d = self.current(env)
+        r = ((self.last - d).clamp(0.0, 10.0) * env.keypoint_rewarded).sum(-1) * (~env.task.lifted)
+        self.last = torch.minimum(self.last, d)
+        return r
+
+
+class LiftBonus(_PerWorld):
+    """One-time bonus the first step the target is ``threshold`` above its resting height."""
+
+    def __init__(self, env, threshold: float = 0.15):
+        self.threshold = threshold
+        super().__init__(env)
+
+    def current(self, env):
+        t = env.task
+        return (t.target_pos[:, 2] - t.target_init_pos[:, 2]) > self.threshold
+
+    def __call__(self, env):
+        now = self.current(env)
+        r = (now & ~self.last).float()
+        self.last = self.last | now
+        return r
+
+
+class OpeningProgress(_PerWorld):
+    """Improvement of the widest drawer opening so far (m)."""
+
+    def current(self, env):
+        return env.task.drawer_opening
+
+    def __call__(self, env):
+        x = self.current(env)
+        r = (x - self.last).clamp(min=0.0)
+        self.last = torch.maximum(self.last, x)
+        return r
+
+
+# ------------------------------------------------------------------ manager
+def resolve(func: str, where: str):
+    mod, _, attr = str(func).partition(":")
+    try:
+        return getattr(importlib.import_module(mod), attr)
+    except (ImportError, AttributeError, ValueError) as e:
+        raise ConfigError(f"{where}: cannot import reward term func '{func}' "
+                          f"(expected 'module:attr'): {e}") from None
+
+
+class RewardManager:
+    def __init__(self, env, cfg: dict):
+        cfg = dict(cfg or {})
+        terms = {**dict(cfg.get("task_terms") or {}), **dict(cfg.get("terms") or {})}
+        if not terms:
+            raise ConfigError("reward: no terms (reward.terms / reward.task_terms are empty)")
+        self.scale = float(cfg.get("scale", 1.0))
+        self.names, self.weights, self.terms = [], [], []
+        for name, spec in terms.items():
+            where = f"reward.terms.{name}"
+            if not isinstance(spec, dict) or "func" not in spec or "weight" not in spec:
+                raise ConfigError(f"{where}: expected {{func: 'module:attr', weight: float, params: {{}}}}")
+            fn = resolve(spec["func"], where)
+            params = dict(spec.get("params") or {})
+            try:
+                term = fn(env, **params) if isinstance(fn, type) else fn
+                if not isinstance(fn, type):
+                    fn(env, **params)  # validate the params once, now, with a clear message
+            except TypeError as e:
+                raise ConfigError(f"{where}: bad params {params} for {spec['func']}: {e}") from None
+            self.names.append(name)
+            self.weights.append(float(spec["weight"]))
+            self.terms.append((term, {} if isinstance(fn, type) else params))
+        n = env.num_envs
+        self.episode_sums = torch.zeros(len(self.names), n, device=env.device)
+        self.last_values = torch.zeros(len(self.names), n, device=env.device)
+        self.env = env
+
+    def compute(self, valid: torch.Tensor) -> torch.Tensor:
+        """The weighted sum for this step; ``valid`` False zeroes a (non-finite) world's reward."""
+        total = torch.zeros(self.env.num_envs, device=self.env.device)
+        for i, (w, (term, params)) in enumerate(zip(self.weights, self.terms)):
+            v = term(self.env, **params) * (w * self.scale)
+            v = torch.where(valid & torch.isfinite(v), v, torch.zeros_like(v))
+            self.last_values[i] = v
+            total += v
+        self.episode_sums += self.last_values
+        return total
+
+    def reset(self, env_ids: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Tell stateful terms about reset worlds; return those episodes' per-term mean sums."""
+        out = {f"Episode_Reward/{n}": self.episode_sums[i, env_ids].mean()
+               for i, n in enumerate(self.names)} if len(env_ids) else {}
+        self.episode_sums[:, env_ids] = 0.0
+        for term, _ in self.terms:
+            if hasattr(term, "reset"):
+                term.reset(env_ids)
+        return out

@@ -1,0 +1,183 @@
+"""What a task is to :class:`envs.env.TrackEnv`, and the shared logic of the table-object tasks.
+
+A task module (``envs/tasks/<name>.py`` + ``conf/task/<name>.yaml``) defines ``make_task(cfg)``
+returning a :class:`Task`. The env calls, in order:
+
+``build(scene)`` add the task's bodies to the scene spec (the robot is attached already);
+``bind(env)`` after compiling: look up ids, allocate [N, ...] state tensors on ``env.device``;
+``reset(env, ids)`` sample the new episode of worlds ``ids`` (object choice, poses, bin ...) by
+    writing into the env's qpos / mocap / per-world model views — only those rows;
+``update(env)`` after each control step: derived state (``object_pos`` ... ``near_goal``) and the
+    per-world episode outcome: ``success`` (bool [N]) and ``failure`` (int [N], 0 = none, else an
+    index into ``FAILURES``; time-outs are the env's).
+
+State every task exposes for observations, rewards and logging (shapes with O object slots):
+``object_pos/quat/linvel/angvel`` [N, O, 3/4/3/3] (slot 0 = target; positions are COMs),
+``target_pos`` [N, 3], ``target_init_pos`` [N, 3], ``goal_pos`` [N, 3], ``goal_dist`` [N],
+``lifted`` [N] bool, ``near_goal`` [N] bool, ``fingertip_dist`` [N, 5], ``drawer_state`` [N, 2],
+``drawer_opening`` [N], ``hold`` [N] (consecutive near-goal steps), ``cloud_local`` [N, O, P, 3].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from envs.observations import quat_rotate
+from envs.tasks import scene
+
+FAILURES = ("none", "off_table", "nonfinite", "timeout")
+
+
+def _uniform(low, high, shape, gen, device):
+    low = torch.as_tensor(low, dtype=torch.float32, device=device)
+    high = torch.as_tensor(high, dtype=torch.float32, device=device)
+    return low + (high - low) * torch.rand(*shape, low.numel(), generator=gen, device=device)
+
+
+class Task:
+    num_objects = 1
+
+    def __init__(self, cfg: dict):
+        self.cfg = cfg
+        self.name = cfg["name"]
+
+    def build(self, spec) -> None:
+        raise NotImplementedError
+
+    def bind(self, env) -> None:
+        n, o, dev = env.num_envs, self.num_objects, env.device
+        z = lambda *s: torch.zeros(n, *s, device=dev)
+        self.object_pos, self.object_quat = z(o, 3), z(o, 4)
+        self.object_linvel, self.object_angvel = z(o, 3), z(o, 3)
+        self.target_pos, self.target_init_pos, self.goal_pos = z(3), z(3), z(3)
+        self.goal_dist, self.drawer_opening = z(), z()
+        self.drawer_state, self.fingertip_dist = z(2), z(5)
+        self.lifted = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.near_goal = torch.zeros_like(self.lifted)
+        self.success = torch.zeros_like(self.lifted)
+        self.failure = torch.zeros(n, dtype=torch.long, device=dev)
+        self.hold = torch.zeros(n, dtype=torch.long, device=dev)
+        self.hold_steps = max(1, int(round(float(self.cfg.get("hold_seconds", 0.0)) / env.control_dt)))
+
+    def reset(self, env, ids: torch.Tensor) -> None:
+        self.hold[ids] = 0
+
+    def update(self, env) -> None:
+        self.hold = torch.where(self.near_goal, self.hold + 1, torch.zeros_like(self.hold))
+        self.success = self.hold >= self.hold_steps
+
+
+class ObjectTask(Task):
+    """Objects on the table (grasp_lift, clutter, throw): slot 0 is the target."""
+
+    def __init__(self, cfg: dict):
+        super().__init__(cfg)
+        self.assets = scene.object_assets(cfg.get("objects"), int(cfg.get("num_points", 100)),
+                                          int(cfg.get("cloud_seed", 0)),
+                                          int(cfg.get("hull_max_vertices", 64)))
+        self.collision = str(cfg.get("collision", "hull"))
+
+    def build(self, spec) -> None:
+        scene.add_table(spec, self.cfg.get("table_half", (0.5, 0.5)))
+        scene.add_objects(spec, self.assets, self.num_objects, self.collision)
+
+    def bind(self, env) -> None:
+        super().bind(env)
+        m, dev = env.mj_model, env.device
+        self.body_ids = torch.tensor([m.body(f"object_{k}").id for k in range(self.num_objects)],
+                                     device=dev)
+        self.geom_ids = [m.geom(f"object_{k}_geom").id for k in range(self.num_objects)]
+        self.qadr = [int(m.jnt_qposadr[m.joint(f"object_{k}_free").id]) for k in range(self.num_objects)]
+        self.vadr = [int(m.jnt_dofadr[m.joint(f"object_{k}_free").id]) for k in range(self.num_objects)]
+        table = env.variant_table(self.assets, self.num_objects, self.collision)
+        self.variants = {f: torch.as_tensor(v, device=dev) for f, v in table.items()}
+        self.points = torch.as_tensor(np.stack([a.points for a in self.assets]), device=dev)
+        self.rest_z = torch.tensor([a.rest_z for a in self.assets], device=dev)
+        self.labels = torch.tensor([a.label for a in self.assets], device=dev)
+        self.choice = torch.zeros(env.num_envs, self.num_objects, dtype=torch.long, device=dev)
+        self.cloud_local = self.points[self.choice]
+        self.base_friction = env.model_view("geom_friction")[0, self.geom_ids].clone()
+        self.goal_height = float(self.cfg.get("goal_height", 0.45))
+        self.tolerance = float(self.cfg.get("success_tolerance", 0.1))
+        self.lift_height = float(self.cfg.get("lift_height", 0.1))
+        self.table_half = torch.tensor(self.cfg.get("table_half", (0.5, 0.5)), device=dev)
+
+    # ----------------------------------------------------------------- reset
+    def sample_choice(self, env, n: int) -> torch.Tensor:
+        k = len(self.assets)
+        if k >= self.num_objects:  # distinct objects per world
+            return torch.rand(n, k, generator=env.gen, device=env.device).argsort(1)[:, :self.num_objects]
+        return torch.randint(0, k, (n, self.num_objects), generator=env.gen, device=env.device)
+
+    def sample_xy(self, env, n: int) -> torch.Tensor:
+        """[n, O, 2] spawn positions: uniform in ``spawn_low/high`` (one slot), or distinct cells of a
+        ``cell``-spaced grid over that range plus jitter (several slots, so objects do not overlap)."""
+        low, high = self.cfg["spawn_low"], self.cfg["spawn_high"]
+        if self.num_objects == 1:
+            return _uniform(low, high, (n, 1), env.gen, env.device)
+        cell = float(self.cfg.get("cell", 0.15))
+        xs = torch.arange(low[0], high[0] + 1e-6, cell, device=env.device)
+        ys = torch.arange(low[1], high[1] + 1e-6, cell, device=env.device)
+        grid = torch.stack(torch.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
+        pick = torch.rand(n, len(grid), generator=env.gen, device=env.device).argsort(1)[:, :self.num_objects]
+        jitter = float(self.cfg.get("jitter", 0.02))
+        return grid[pick] + _uniform([-jitter] * 2, [jitter] * 2, (n, self.num_objects), env.gen, env.device)
+
+    def reset(self, env, ids: torch.Tensor) -> None:
+        super().reset(env, ids)
+        n = len(ids)
+        choice = self.sample_choice(env, n)
+        self.choice[ids] = choice
+        self.cloud_local[ids] = self.points[choice]
+        env.write_object_variants(ids, self.geom_ids, self.body_ids.tolist(), self.variants, choice,
+                                  self.base_friction)
+        xy = self.sample_xy(env, n)
+        yaw = _uniform([-math.pi], [math.pi], (n, self.num_objects), env.gen, env.device)[..., 0]
+        for k in range(self.num_objects):
+            a = self.qadr[k]
+            env.qpos[ids, a:a + 2] = xy[:, k]
+            env.qpos[ids, a + 2] = self.rest_z[choice[:, k]]
+            env.qpos[ids, a + 3:a + 7] = torch.stack([torch.cos(yaw[:, k] / 2), torch.zeros_like(yaw[:, k]),
+                                                      torch.zeros_like(yaw[:, k]), torch.sin(yaw[:, k] / 2)], -1)
+        env.goal_label[ids] = self.labels[choice[:, 0]]
+
+    def after_reset(self, env, ids: torch.Tensor) -> None:
+        """Called after kinematics of the reset worlds: record the initial COM and the goal."""
+        com = env.xipos[ids][:, self.body_ids[0]]
+        self.target_init_pos[ids] = com
+        self.goal_pos[ids] = self.goal_for(env, ids, com)
+        self.update_state(env)
+
+    def goal_for(self, env, ids, com):
+        goal = com.clone()
+        goal[:, 2] = self.goal_height
+        return goal
+
+    # ---------------------------------------------------------------- update
+    def update_state(self, env) -> None:
+        b = self.body_ids
+        self.object_pos = env.xipos[:, b]
+        self.object_quat = env.xquat[:, b]
+        lin = torch.stack([env.qvel[:, v:v + 3] for v in self.vadr], 1)
+        ang = torch.stack([env.qvel[:, v + 3:v + 6] for v in self.vadr], 1)
+        self.object_linvel, self.object_angvel = lin, ang
+        self.target_pos = self.object_pos[:, 0]
+        self.goal_dist = torch.linalg.norm(self.target_pos - self.goal_pos, dim=-1)
+        self.fingertip_dist = torch.linalg.norm(env.keypoints - self.target_pos[:, None], dim=-1)
+        self.lifted = (self.target_pos[:, 2] - self.target_init_pos[:, 2]) > self.lift_height
+        self.near_goal = self.goal_dist <= self.tolerance
+        origin, quat = env.xpos[:, b], env.xquat[:, b]
+        env.object_clouds = quat_rotate(quat[:, :, None], self.cloud_local) + origin[:, :, None]
+
+    def off_table(self) -> torch.Tensor:
+        p = self.object_pos
+        out = (p[..., 0].abs() > self.table_half[0]) | (p[..., 1].abs() > self.table_half[1]) | (p[..., 2] < -0.05)
+        return out.any(dim=1)
+
+    def update(self, env) -> None:
+        self.update_state(env)
+        super().update(env)
+        self.failure = torch.where(self.off_table() & ~self.success, 1, 0)

@@ -1,0 +1,59 @@
+"""Lift and Throw: lift the object and drop it into a bin standing on the table.
+
+The bin (open box, mocap body ``bin``, inner half size ``bin_inner_half``, walls ``bin_height``) is
+placed per episode uniformly in ``bin_low``..``bin_high`` (released code: bin at (0.37, 0, 0.10) in
+its table frame; here on the table's +y side, inside the arm's reach from its base at x = -0.45).
+Goal for the reward: bin centre + (0, 0, ``bin_height`` + ``goal_above``) (code: bin + 0.10 z).
+Success: the object's COM inside the bin's inner box, below its rim and slower than ``rest_speed``
+for ``hold_seconds`` (it rests inside). Failure: it leaves the table outside the bin; time-out.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from envs.tasks import scene
+from envs.tasks.base import ObjectTask, _uniform
+
+
+class LiftThrow(ObjectTask):
+    num_objects = 1
+
+    def build(self, spec) -> None:
+        super().build(spec)
+        scene.add_bin(spec, self.cfg["bin_inner_half"], float(self.cfg["bin_height"]))
+
+    def bind(self, env) -> None:
+        super().bind(env)
+        self.mocap = int(env.mj_model.body_mocapid[env.mj_model.body("bin").id])
+        self.bin_pos = torch.zeros(env.num_envs, 3, device=env.device)
+        self.inner = torch.tensor(self.cfg["bin_inner_half"], device=env.device)
+        self.bin_height = float(self.cfg["bin_height"])
+
+    def reset(self, env, ids) -> None:
+        super().reset(env, ids)
+        xy = _uniform(self.cfg["bin_low"], self.cfg["bin_high"], (len(ids),), env.gen, env.device)
+        self.bin_pos[ids, :2] = xy
+        env.mocap_pos[ids, self.mocap] = self.bin_pos[ids]
+
+    def goal_for(self, env, ids, com):
+        return self.bin_pos[ids] + torch.tensor(
+            [0.0, 0.0, self.bin_height + float(self.cfg.get("goal_above", 0.10))], device=env.device)
+
+    def in_bin(self) -> torch.Tensor:
+        rel = self.target_pos - self.bin_pos
+        speed = torch.linalg.norm(self.object_linvel[:, 0], dim=-1)
+        return ((rel[:, 0].abs() < self.inner[0]) & (rel[:, 1].abs() < self.inner[1])
+                & (rel[:, 2] < self.bin_height) & (speed < float(self.cfg.get("rest_speed", 0.1))))
+
+    def update_state(self, env) -> None:
+        super().update_state(env)
+        self.near_goal = self.in_bin()
+
+    def update(self, env) -> None:
+        super().update(env)
+        self.failure = torch.where(self.off_table() & ~self.in_bin() & ~self.success, 1, 0)
+
+
+def make_task(cfg: dict) -> LiftThrow:
+    return LiftThrow(cfg)
