@@ -98,14 +98,36 @@ def _surface_target(P: np.ndarray, centre: np.ndarray, offset: np.ndarray, g: np
     return P[best] + side * g * 0.006
 
 
-def _finger_chain(base: np.ndarray, tip: np.ndarray, forward: np.ndarray, bones) -> np.ndarray:
-    """4 joints from base to tip along a quadratic Bezier bulging forward (a curled finger)."""
-    length = float(sum(bones))
-    ctrl = base + forward * 0.55 * length
-    fr = np.cumsum([0.0, *bones]) / length
-    s = fr[:, None]
-    pts = (1 - s) ** 2 * base + 2 * (1 - s) * s * ctrl + s ** 2 * tip
-    return pts
+def _finger_chain(base: np.ndarray, tip: np.ndarray, bulge: np.ndarray, bones) -> np.ndarray:
+    """Joints [F, 4, 3] of a finger from its base to its tip (per frame): the three bones keep
+    their lengths and flex by the same angle at each joint, in the plane of the base->tip chord and
+    ``bulge`` (the knuckles' side). A tip out of reach gets a straight finger stretched to it."""
+    bones = np.asarray(bones, dtype=np.float64)
+    chord = tip - base
+    D = np.linalg.norm(chord, axis=-1)
+    u = chord / np.maximum(D, 1e-9)[:, None]
+    v = bulge - (u @ bulge)[:, None] * u
+    v /= np.maximum(np.linalg.norm(v, axis=-1), 1e-9)[:, None]
+
+    def planar(phi):                                   # [F] -> chain points [F, 4, 2]
+        ang = phi[:, None] * np.arange(3)
+        seg = bones * np.stack([np.cos(ang), np.sin(ang)], -1).transpose(2, 0, 1)
+        return np.concatenate([np.zeros((len(phi), 1, 2)), np.cumsum(seg.transpose(1, 2, 0), 1)], 1)
+
+    lo, hi = np.zeros(len(D)), np.full(len(D), 2.0)   # reach shrinks as phi grows on [0, 2]
+    for _ in range(40):
+        mid = (lo + hi) / 2
+        longer = np.linalg.norm(planar(mid)[:, -1], axis=-1) > D
+        lo, hi = np.where(longer, mid, lo), np.where(longer, hi, mid)
+    pts = planar((lo + hi) / 2)
+    end = pts[:, -1]
+    rot = np.arctan2(end[:, 1], end[:, 0])
+    c, s = np.cos(-rot)[:, None], np.sin(-rot)[:, None]
+    x = c * pts[..., 0] - s * pts[..., 1]
+    y = s * pts[..., 0] + c * pts[..., 1]
+    scale = (D / np.maximum(np.linalg.norm(end, axis=-1), 1e-9))[:, None]
+    x, y = x * scale, y * scale
+    return base[:, None] + x[..., None] * u[:, None] - y[..., None] * v[:, None]
 
 
 def episode(rng: np.random.Generator, pool: list[int], max_distractors: int, fps: float,
@@ -144,22 +166,36 @@ def episode(rng: np.random.Generator, pool: list[int], max_distractors: int, fps
     tips["thumb"] = _surface_target(P, centre, 0.5 * spacing * d, g, 1.0)
     gc = (tips["thumb"] + np.mean([tips[f] for f in SPREAD], axis=0)) / 2
     half_a = float(np.max(np.abs((P - centre) @ a)))
-    if tall:
-        wrist_g = gc - a * (0.09 * scale + half_a + 0.02) + z * 0.01
-    else:
-        wrist_g = gc - a * 0.085 * scale + z * (height - h + 0.045)
-    fwd = gc - wrist_g
-    fwd /= np.linalg.norm(fwd)
-    lat = d - (d @ fwd) * fwd
-    lat /= np.linalg.norm(lat)
-    thumb_dir = g - (g @ fwd) * fwd - (g @ lat) * lat
-    thumb_dir /= max(np.linalg.norm(thumb_dir), 1e-9)
-    bases = {f: scale * (fo * fwd + la * lat) for f, (fo, la, _) in FINGERS.items()}
-    bases["thumb"] = scale * (FINGERS["thumb"][0] * fwd + 0.02 * lat + 0.02 * thumb_dir)
-    # pre-shaped open hand: each fingertip 3-5 cm outside its contact, a little higher
+    lengths = {f: scale * sum(FINGERS[f][2]) for f in FINGERS}
+
+    def hand_at(wrist_g):
+        """Hand axes and finger bases (relative to the wrist) for a wrist at ``wrist_g``."""
+        fwd = gc - wrist_g
+        fwd /= np.linalg.norm(fwd)
+        lat = d - (d @ fwd) * fwd
+        lat /= np.linalg.norm(lat)
+        thumb_dir = g - (g @ fwd) * fwd - (g @ lat) * lat
+        thumb_dir /= max(np.linalg.norm(thumb_dir), 1e-9)
+        bases = {f: scale * (fo * fwd + la * lat) for f, (fo, la, _) in FINGERS.items()}
+        bases["thumb"] = scale * (FINGERS["thumb"][0] * fwd + 0.02 * lat + 0.02 * thumb_dir)
+        reach = max(np.linalg.norm(tips[f] - wrist_g - bases[f]) / lengths[f] for f in FINGERS)
+        return fwd, bases, reach
+
+    # the palm stands off the object as far as the fingers still reach their contacts
+    for back in np.linspace(0.12, 0.0, 25):
+        if tall:
+            wrist_g = gc - a * (0.06 * scale + half_a + back) + z * 0.01
+        else:
+            wrist_g = gc - a * 0.085 * scale + z * (height - h + 0.015 + back)
+        fwd, bases, reach = hand_at(wrist_g)
+        if reach < 0.95:
+            break
+    # pre-shaped open hand: fingers nearly straight, towards points 3-5 cm outside the contacts
     aperture = rng.uniform(0.03, 0.05)
-    open_tips = {f: tips[f] - wrist_g + aperture * (-g if f in SPREAD else g) + 0.015 * z
-                 for f in FINGERS}
+    open_tips = {}
+    for f in FINGERS:
+        aim = tips[f] + aperture * (-g if f in SPREAD else g) + 0.015 * z - (wrist_g + bases[f])
+        open_tips[f] = bases[f] + 0.97 * lengths[f] * aim / np.linalg.norm(aim)
 
     # -- timeline ----------------------------------------------------------------------------------
     speed = rng.uniform(0.8, 1.25)
@@ -190,9 +226,8 @@ def episode(rng: np.random.Generator, pool: list[int], max_distractors: int, fps
     joints[:, 0] = wrist
     for fi, f in enumerate(FINGERS):
         tip = (1 - close) * (wrist + open_tips[f]) + close * tips[f]
-        for i in range(F):
-            joints[i, 1 + 4 * fi:5 + 4 * fi] = _finger_chain(wrist[i] + bases[f], tip[i], fwd,
-                                                             [scale * b for b in FINGERS[f][2]])
+        joints[:, 1 + 4 * fi:5 + 4 * fi] = _finger_chain(wrist + bases[f], tip, fwd + 0.7 * z,
+                                                         [scale * b for b in FINGERS[f][2]])
     # lift: hand and grasped object move together by D(t) = (Rg(tilt*s), about gc, + lift*s)
     Rg = Rotation.from_rotvec(np.outer(lift_s * tilt, g)).as_matrix()       # [F, 3, 3]
     shift = np.outer(lift_s, lift_vec)
