@@ -78,6 +78,7 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     ctx = int(pcfg["model"]["context"])
     train_seqs = check_trainable(data, ctx)
     val_seqs = data.sequences(1)
+    torch.manual_seed(int(tc["seed"]))  # the initial weights
     model = make_model(pcfg, data, train_seqs).to(device)
     r = model.cfg.receptive_field
     longest = int(data.lengths[train_seqs].max())
