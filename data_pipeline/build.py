@@ -46,7 +46,10 @@ def stage_key(cfg) -> str:
     never enter."""
     source, pre = _sections(cfg)
     if source.get("name") == "synthetic":
+        from data_pipeline.synthetic import GENERATOR_VERSION
+
         source.pop("root", None)
+        source["generator_version"] = GENERATOR_VERSION
     return cache_key(schema.STAGE, source, pre, schema.SCHEMA_VERSION)
 
 

@@ -44,7 +44,9 @@ from trackrl.artifacts import cache_key
 from trackrl.errors import ConfigError
 from trackrl.objects import DEXYCB_OBJECTS
 
-GENERATOR_VERSION = 1
+# Bump when the generated data change for the same config: it enters the dataset folder key
+# and the stage-1 cache key, so stale data and artifacts are not reused.
+GENERATOR_VERSION = 2
 DEFAULT_POOL = [i for i in DEXYCB_OBJECTS if i != 19]
 NUM_SERIALS = 8
 FX, CX, CY = 615.0, 320.0, 240.0
@@ -65,8 +67,14 @@ def ensure_dataset(source: dict, *, force: bool = False) -> tuple[Path, float]:
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     generate(tmp, source["generator"], float(source["fps"]))
-    shutil.rmtree(out, ignore_errors=True)
-    os.replace(tmp, out)
+    if out.exists() and force:
+        shutil.rmtree(out)
+    try:
+        os.replace(tmp, out)
+    except OSError:  # another process finished the same dataset first: use theirs
+        if not (out / "ground_truth.npz").is_file():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
     dt = time.perf_counter() - t0
     log.info("generated synthetic DexYCB-layout dataset in %.1f s -> %s", dt, out)
     return out, dt
