@@ -8,6 +8,7 @@ cloud_seed: 0
 table_half: [0.5, 0.5]   # 1 m x 1 m table; off-table failure outside it
 spawn_low: [-0.10, -0.12]
 spawn_high: [0.10, 0.12]
+yaw_range: [-3.14159, 3.14159]  # rad, object yaw at spawn
 goal_height: 0.45        # m, COM height of the goal (released code)
 success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
 lift_height: 0.10        # m above the resting COM height: "lifted"

@@ -10,6 +10,7 @@ spawn_low: [-0.15, -0.20]
 cell: 0.15               # grid cell for distinct spawn spots (3 objects)
 jitter: 0.02
 spawn_high: [0.15, 0.20]
+yaw_range: [-3.14159, 3.14159]  # rad, object yaw at spawn
 goal_height: 0.45        # m, COM height of the goal (released code)
 success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
 lift_height: 0.10        # m above the resting COM height: "lifted"

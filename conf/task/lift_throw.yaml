@@ -8,6 +8,7 @@ cloud_seed: 0
 table_half: [0.5, 0.5]   # 1 m x 1 m table; off-table failure outside it
 spawn_low: [-0.08, -0.20]
 spawn_high: [0.08, -0.04]
+yaw_range: [-3.14159, 3.14159]  # rad, object yaw at spawn
 success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
 lift_height: 0.10        # m above the resting COM height: "lifted"
 hold_seconds: 0.25       # resting inside the bin for 5 control steps

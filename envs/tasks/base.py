@@ -135,7 +135,8 @@ class ObjectTask(Task):
         env.write_object_variants(ids, self.geom_ids, self.body_ids.tolist(), self.variants, choice,
                                   self.base_friction)
         xy = self.sample_xy(env, n)
-        yaw = _uniform([-math.pi], [math.pi], (n, self.num_objects), env.gen, env.device)[..., 0]
+        yaw_lo, yaw_hi = self.cfg.get("yaw_range", (-math.pi, math.pi))
+        yaw = _uniform([yaw_lo], [yaw_hi], (n, self.num_objects), env.gen, env.device)[..., 0]
         for k in range(self.num_objects):
             a = self.qadr[k]
             env.qpos[ids, a:a + 2] = xy[:, k]

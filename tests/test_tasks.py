@@ -1,0 +1,109 @@
+"""Success and failure rules on scripted states, the task registry, and bad input."""
+
+import mujoco_warp as mjw
+import pytest
+import torch
+import warp as wp
+
+from envs.env import make_env
+from envs.robots import known_robots
+from envs.tasks.registry import known_tasks
+from trackrl.errors import ConfigError
+
+torch.set_num_threads(1)
+N = 2
+_ENVS = {}
+
+
+def get_env(task):
+    if task not in _ENVS:
+        _ENVS[task] = make_env([f"task={task}", f"robot={known_robots()[0]}", f"num_envs={N}"])
+    return _ENVS[task]
+
+
+def settle(env):
+    """Recompute kinematics for written qpos (no physics), then the task's rules."""
+    with wp.ScopedDevice(env.wp_device):
+        mjw.fwd_kinematics(env.m, env.d)
+    env._update_keypoints()
+    env.task.update(env)
+
+
+def test_registry_lists_the_four_tasks():
+    assert set(known_tasks()) >= {"grasp_lift", "grasp_lift_clutter", "lift_throw", "cabinet"}
+
+
+@pytest.mark.parametrize("task", ["grasp_lift", "grasp_lift_clutter"])
+def test_hold_at_goal_succeeds_off_table_fails(task):
+    env = get_env(task)
+    env.reset_all()
+    t = env.task
+    a = t.qadr[0]
+    shift = t.goal_pos[0] - t.target_pos[0]
+    env.qpos[0, a:a + 3] += shift           # world 0: target COM at the goal
+    env.qpos[1, t.qadr[-1]] = 0.8           # world 1: an object beyond the table edge (x > 0.5)
+    for i in range(t.hold_steps):
+        settle(env)
+        assert bool(t.near_goal[0]) and bool(t.lifted[0])
+        assert bool(t.success[0]) == (i == t.hold_steps - 1)
+        assert t.failure[1] == 1 and not t.success[1]
+    assert t.failure[0] == 0
+
+
+def test_distractor_lift_does_not_count():
+    env = get_env("grasp_lift_clutter")
+    env.reset_all()
+    t = env.task
+    env.qpos[0, t.qadr[1] + 2] += 0.4       # lift distractor 1 in world 0
+    settle(env)
+    assert not t.lifted[0] and not t.near_goal[0]
+    assert env.goal_label[0] == t.labels[t.choice[0, 0]]
+
+
+def test_throw_success_when_resting_in_bin():
+    env = get_env("lift_throw")
+    env.reset_all()
+    t = env.task
+    a = t.qadr[0]
+    env.qpos[0, a:a + 2] += t.bin_pos[0, :2] - t.target_pos[0, :2]
+    env.qpos[0, a + 2] += 0.01
+    for _ in range(t.hold_steps):
+        settle(env)
+    assert bool(t.success[0]) and not bool(t.success[1])
+
+
+def test_cabinet_open_beyond_limit_for_ten_steps():
+    env = get_env("cabinet")
+    env.reset_all()
+    t = env.task
+    assert t.hold_steps == 10
+    env.qpos[0, t.qadr] = 0.33
+    env.qpos[1, t.qadr] = 0.31
+    for i in range(10):
+        settle(env)
+        assert bool(t.success[0]) == (i == 9) and not bool(t.success[1])
+    assert t.drawer_opening[0] == pytest.approx(0.33)
+
+
+@pytest.mark.parametrize("override,match", [
+    ("task.name=nope", "known tasks: .*grasp_lift"),
+    ("task.objects=[999_rubber_duck]", "valid objects: 002_master_chef_can"),
+    ("task.objects=[]", "empty"),
+    ("num_envs=0", "at least one world"),
+    ("device=cuda:3", "CUDA|device"),
+    ("device=tpu", "not a device"),
+])
+def test_bad_input_is_one_clear_config_error(override, match):
+    with pytest.raises(ConfigError, match=match):
+        make_env([override, "num_envs=2"] if not override.startswith("num_envs") else [override])
+
+
+def test_object_without_mesh(monkeypatch):
+    from envs.tasks import scene
+    from trackrl.errors import DataError
+
+    def no_mesh(name, models_dir=None):
+        raise DataError(f"no mesh for object '{name}'")
+    monkeypatch.setattr(scene, "load_mesh", no_mesh)
+    with pytest.raises(ConfigError, match="has no usable mesh"):
+        scene.object_assets(["061_foam_brick"])
