@@ -2,7 +2,7 @@
 name: allegro
 base_pos: [-0.45, 0.0, 0.0]      # arm base on the table edge, canonical table frame (metres)
 base_quat: [1.0, 0.0, 0.0, 0.0]
-home_arm: [0.0, 0.44, 0.0, 0.516, 0.0, -1.495, 0.0]  # palm centre 0.25 m above the origin, facing down, fingers along +x
+home_arm: [0.0, -0.1187, 0.0, 0.4843, 3.1416, 0.9678, 0.0]  # palm centre 0.25 m above the origin, facing down, fingers along +x
 arm_speed: 2.0                   # rad/s at a = 1: arm target += arm_speed * dt * a
 max_lr: 5.0e-3                   # PPO adaptive-KL lr clamp (FACTS §1: 5e-3 general)
 palm_body: palm

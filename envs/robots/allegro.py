@@ -50,3 +50,21 @@ def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
 
 def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/allegro.py")
+
+# Scripted grasp (envs/robots/scripted.py): palm centre relative to the box centre, open and
+# closed hand poses. Palm face 5 mm above the box top; thumb opposes from the wrist side.
+GRASP = {
+    "palm_offset": (0.0, 0.0, 0.053),
+    "open": {"th_j0": 0.263},
+    "close": {"th_j0": 1.396, "th_j1": 0.6, "th_j2": 0.6, "th_j3": 0.6,
+              **{f"{f}_j{i}": 1.3 for f in ("ff", "mf", "rf") for i in (1, 2, 3)}},
+}
+
+
+def sample_grasp(rng):
+    u = lambda lo, hi: float(rng.uniform(lo, hi))
+    f1, f2, f3 = u(0.3, 1.6), u(0.3, 1.7), u(0.0, 1.6)
+    return {"palm_offset": (u(-0.08, -0.01), u(-0.01, 0.03), u(0.06, 0.11)),
+            "open": {"th_j0": u(0.263, 1.396), "th_j1": u(-0.1, 0.6), "th_j2": u(0, 1.0), "th_j3": u(0, 1.0)},
+            "close": {"th_j0": 1.396, "th_j1": u(0, 1.1), "th_j2": u(0, 1.6), "th_j3": u(0, 1.7),
+                      **{f"{f}_j{i}": v for f in ("ff", "mf", "rf") for i, v in ((1, f1), (2, f2), (3, f3))}}}

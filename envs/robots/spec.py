@@ -24,6 +24,7 @@ absolute target, [-1, 1] mapped linearly onto the actuator's ctrl range (= joint
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Callable
@@ -75,7 +76,9 @@ class RobotSpec:
     def attach_to(self, scene: mujoco.MjSpec, prefix: str = "") -> mujoco.MjsFrame:
         """Attach the robot into ``scene`` (names prefixed by ``prefix``); returns the frame used."""
         frame = scene.worldbody.add_frame(name=f"{prefix}robot_frame")
-        scene.attach(self.build(), prefix=prefix, frame=frame)
+        with warnings.catch_warnings():  # "empty prefix may prevent saving": names are unique here
+            warnings.simplefilter("ignore", UserWarning)
+            scene.attach(self.build(), prefix=prefix, frame=frame)
         return frame
 
     @cached_property

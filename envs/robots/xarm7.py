@@ -82,7 +82,8 @@ def arm_hand_robot(cfg: dict, add_hand, hand_home: dict[str, float], source: str
         spec.modelname = str(cfg["name"])
         spec.compiler.degree = False  # radians everywhere
         flange = add_xarm7(spec, base_pos, base_quat)
-        mount = flange.add_body(name="hand_mount", pos=[0, 0, FLANGE_LENGTH])
+        # Turned 180 deg about the flange axis so that, palm down, the wrist sits above the hand.
+        mount = flange.add_body(name="hand_mount", pos=[0, 0, FLANGE_LENGTH], quat=[0, 0, 0, 1])
         mount.gravcomp = 1.0
         add_hand(spec, mount, cfg)
         return spec
