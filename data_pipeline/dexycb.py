@@ -112,10 +112,10 @@ class DexYCBReader:
         cam = self.camera
         if cam is None or cam == "master":
             serial = calib["master"]
-        elif isinstance(cam, int):
-            if not 0 <= cam < len(serials):
-                raise SequenceError(f"{meta_path}: source.camera={cam} but only {len(serials)} "
-                                    f"serials are listed", "missing camera")
+        elif isinstance(cam, int) and str(cam) not in serials:  # an index (Hydra reads a
+            if not 0 <= cam < len(serials):                     # serial as an int, too)
+                raise SequenceError(f"{meta_path}: source.camera={cam} is neither a serial nor "
+                                    f"an index into its {len(serials)} serials", "missing camera")
             serial = serials[cam]
         else:
             serial = str(cam)

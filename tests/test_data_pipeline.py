@@ -190,3 +190,46 @@ def test_viz_scene_shows_fingertips_and_objects(human_motion_artifact):
     n_obj = int((m["seq_object_ids"][0] > 0).sum())
     assert sum(k.startswith("object_") for k in ents) == n_obj
     assert len(ents["object_0"].spheres) == 100
+
+
+def _dexycb_overrides(art, tmp_path) -> list[str]:
+    return ["source=dexycb", f"source.root={_summary(art)['root']}",
+            f"artifacts_dir={tmp_path / 'artifacts'}"]
+
+
+def test_skip_options_count_reasons(human_motion_artifact, tmp_path):
+    s = _summary(build_human_motion(compose("data_pipeline", _dexycb_overrides(
+        human_motion_artifact, tmp_path) + ["preprocess.left_hand=skip", "preprocess.long_gap=skip"])))
+    base = _summary(human_motion_artifact)
+    assert s["skipped"].get("left hand", 0) > 0 and s["skipped"].get("long hand gap", 0) > 0
+    assert s["mirrored"] == 0 and s["clips"] == s["sequences_kept"] < base["sequences_kept"]
+    assert s["sequences_kept"] + s["sequences_skipped"] == s["sequences_read"] == 8
+
+
+def test_camera_by_serial_matches_master(human_motion_artifact, tmp_path):
+    root = Path(_summary(human_motion_artifact)["root"])
+    import yaml
+
+    meta = yaml.safe_load(next(root.glob("*-subject-01/*/meta.yml")).read_text())
+    over = _dexycb_overrides(human_motion_artifact, tmp_path)
+    by_master = build_human_motion(compose("data_pipeline", over)).arrays("motion.npz")
+    # subject 01's second labelled camera, named by serial; other subjects lack it -> skipped
+    art = build_human_motion(compose("data_pipeline", over + [f"source.camera={meta['serials'][1]}"]))
+    s = _summary(art)
+    assert s["skipped"] == {"missing camera": 4}
+    m = art.arrays("motion.npz")
+    n = int(m["seq_start"][-1])
+    np.testing.assert_allclose(m["fingertips"], by_master["fingertips"][:n], atol=1e-5)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("preprocess.long_gap=drop", r"preprocess.long_gap='drop': expected one of \('split', 'skip'\)"),
+    ("preprocess.split.by=day", r"preprocess.split.by='day'"),
+    ("source.root=null", r"source.root: set it to the DexYCB release folder"),
+])
+def test_bad_config_values(human_motion_artifact, tmp_path, override, message):
+    from trackrl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=message):
+        build_human_motion(compose("data_pipeline", _dexycb_overrides(
+            human_motion_artifact, tmp_path) + [override]))
