@@ -51,13 +51,16 @@ def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
 def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/allegro.py")
 
-# Scripted grasp (envs/robots/scripted.py): palm centre relative to the box centre, open and
-# closed hand poses. Palm face 5 mm above the box top; thumb opposes from the wrist side.
+# Scripted grasp (envs/robots/scripted.py): palm centre relative to the box centre, open and closed
+# hand poses. Found by random search over the classic-MuJoCo model (sample_grasp), picked for lifting
+# the box from 5 positions 1 cm apart; checked on mujoco-warp in tests/test_robots_physics.py.
+# The fingers hook over the box's far side and under it, the thumb presses it from the wrist side.
+FINGER_CLOSE = {"j1": 1.519, "j2": 1.68, "j3": 0.612}
 GRASP = {
-    "palm_offset": (0.0, 0.0, 0.053),
-    "open": {"th_j0": 0.263},
-    "close": {"th_j0": 1.396, "th_j1": 0.6, "th_j2": 0.6, "th_j3": 0.6,
-              **{f"{f}_j{i}": 1.3 for f in ("ff", "mf", "rf") for i in (1, 2, 3)}},
+    "palm_offset": (-0.077, 0.015, 0.108),
+    "open": {"th_j0": 1.343, "th_j1": 0.381, "th_j2": 0.375, "th_j3": 0.083},
+    "close": {"th_j0": 1.396, "th_j1": 0.508, "th_j2": 1.048, "th_j3": 1.228,
+              **{f"{f}_{j}": v for f in ("ff", "mf", "rf") for j, v in FINGER_CLOSE.items()}},
 }
 
 

@@ -47,11 +47,14 @@ def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/xhand.py")
 
 
+# Scripted grasp (envs/robots/scripted.py), found by random search (sample_grasp) on the classic
+# MuJoCo model and picked for lifting the box from 5 positions 1 cm apart: the fingers hook the far
+# side, the thumb (swung fully out) presses the near side.
 GRASP = {
-    "palm_offset": (-0.05, 0.0, 0.09),
-    "open": {"thumb_bend_joint": 1.4},
-    "close": {"thumb_bend_joint": 1.5, "thumb_rota_joint1": 0.6, "thumb_rota_joint2": 0.6,
-              **{f"{f}_joint{i}": 1.2 for f in FINGER_BASE for i in (1, 2)}},
+    "palm_offset": (-0.058, 0.026, 0.099),
+    "open": {"thumb_bend_joint": 1.018, "thumb_rota_joint1": -0.162, "thumb_rota_joint2": 0.866},
+    "close": {"thumb_bend_joint": 1.829, "thumb_rota_joint1": -0.167, "thumb_rota_joint2": 0.589,
+              **{f"{f}_joint{i}": v for f in FINGER_BASE for i, v in ((1, 1.802), (2, 1.012))}},
 }
 
 
