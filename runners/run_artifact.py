@@ -50,45 +50,29 @@ SCHEMA_VERSION = 1
 ITERATION_TOPIC = "/train/iteration"
 
 
-def _scene(step_arrays: dict, t: int, spacing: float, timestamp_ns: int):
-    from foxglove_schemas_protobuf.Color_pb2 import Color
-    from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
-    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-    from foxglove_schemas_protobuf.SpherePrimitive_pb2 import SpherePrimitive
-
-    update = SceneUpdate()
-    colors = {"fingertips": Color(r=0.2, g=0.45, b=1.0, a=1.0), "prediction": Color(r=1.0, g=0.55, b=0.1, a=0.9)}
-    for w in range(step_arrays["fingertips"].shape[1]):
-        for name, color in colors.items():
-            ent = SceneEntity(frame_id="table", id=f"world{w}/{name}")
-            ent.timestamp.FromNanoseconds(timestamp_ns)
-            for p in step_arrays[name][t, w]:
-                s = SpherePrimitive(color=color)
-                s.pose.position.x, s.pose.position.y, s.pose.position.z = float(p[0]), float(p[1]) + w * spacing, float(p[2])
-                s.pose.orientation.w = 1.0
-                s.size.x = s.size.y = s.size.z = 0.015
-                ent.spheres.append(s)
-            update.entities.append(ent)
-    return update
+FINGERTIPS_RGBA = (0.2, 0.45, 1.0, 1.0)
+PREDICTION_RGBA = (1.0, 0.55, 0.1, 0.9)
 
 
-def _cloud(step_arrays: dict, t: int, spacing: float, timestamp_ns: int):
-    from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
-    from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+def _scene(arrays: dict, t: int, spacing: float, timestamp_ns: int):
+    from trackrl.foxglove import scene_update
+
+    entities = {}
+    for w in range(arrays["fingertips"].shape[1]):
+        offset = np.array([0.0, w * spacing, 0.0])
+        entities[f"world{w}/fingertips"] = (arrays["fingertips"][t, w] + offset, FINGERTIPS_RGBA)
+        entities[f"world{w}/prediction"] = (arrays["prediction"][t, w] + offset, PREDICTION_RGBA)
+    return scene_update(timestamp_ns, entities, sphere_size=0.015)
+
+
+def _cloud(arrays: dict, t: int, spacing: float, timestamp_ns: int):
+    from trackrl.foxglove import point_cloud
 
     pts = []
-    for w in range(step_arrays["clouds"].shape[1]):
-        present = step_arrays["object_mask"][t, w].astype(bool)
-        p = step_arrays["clouds"][t, w][present].reshape(-1, 3).astype(np.float32).copy()
-        p[:, 1] += w * spacing
-        pts.append(p)
-    data = np.concatenate(pts) if pts else np.zeros((0, 3), np.float32)
-    msg = PointCloud(frame_id="table", point_stride=12, data=data.astype("<f4").tobytes())
-    msg.timestamp.FromNanoseconds(timestamp_ns)
-    msg.pose.orientation.w = 1.0
-    for i, name in enumerate("xyz"):
-        msg.fields.append(PackedElementField(name=name, offset=4 * i, type=PackedElementField.FLOAT32))
-    return msg
+    for w in range(arrays["clouds"].shape[1]):
+        present = arrays["object_mask"][t, w].astype(bool)
+        pts.append(arrays["clouds"][t, w][present].reshape(-1, 3) + np.array([0.0, w * spacing, 0.0]))
+    return point_cloud(timestamp_ns, np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 3), np.float32))
 
 
 def write_run_artifact(path: str | os.PathLike, *, config: dict, upstream: dict, curves: list[dict],

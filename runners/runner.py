@@ -96,8 +96,9 @@ class CurveLogger(Logger):
             for key in ("env_steps_per_s", "pi_h_share", "pi_h_ms_per_step"):
                 if row.get(key) is not None:
                     self.writer.add_scalar(f"Perf/{key}", row[key], it)
-            if row.get(key) is not None and key == "pi_h_share":
-                print(f"[trackrl] Π_h share of env step time: {100 * row[key]:.1f}%")
+        if row.get("pi_h_share") is not None:
+            print(f"[trackrl] env {row['env_steps_per_s']:.0f} world-steps/s; Π_h {row['pi_h_ms_per_step']:.2f} "
+                  f"ms per step = {100 * row['pi_h_share']:.1f}% of env step time")
 
 
 class TrackrlRunner(OnPolicyRunner):
@@ -147,10 +148,11 @@ class TrackrlRunner(OnPolicyRunner):
 class InstrumentedEnv(VecEnv):
     """The env, unchanged for rsl-rl, plus tracking logs and step timing (see module docstring)."""
 
-    def __init__(self, env, tracking=None, profile: bool = False) -> None:
+    def __init__(self, env, tracking=None, profile: bool = False, check_actions: bool = True) -> None:
         self._env = env
         self.tracking = tracking
         self.profile = profile
+        self.check_actions = check_actions
         self.step_seconds = 0.0
         self.steps = 0
         self._cuda = str(env.device).startswith("cuda")
@@ -174,6 +176,12 @@ class InstrumentedEnv(VecEnv):
             torch.cuda.synchronize()
 
     def step(self, actions):
+        if self.check_actions and not bool(torch.isfinite(actions).all()):
+            # rsl-rl's check_for_nan inspects only what the env returns; a diverged policy shows up
+            # first here, as non-finite actions (e.g. a too high max_learning_rate for this robot).
+            bad = (~torch.isfinite(actions)).any(dim=-1).sum().item()
+            raise TrackrlError(f"the policy produced NaN/inf actions in {bad} of {actions.shape[0]} worlds: "
+                               f"training diverged (try a lower agent.algorithm.max_learning_rate / robot.max_lr)")
         self._sync()
         start = time.perf_counter()
         obs, rewards, dones, extras = self._env.step(actions)

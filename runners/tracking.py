@@ -16,10 +16,16 @@ computed after the physics step, when the env already holds state t+1. At that m
 2. compares k̂ʰ_{t+1} with env.keypoints = kʳ_{t+1} -> r_track;
 3. keeps state t+1 for the next call.
 
-A world's history starts fresh at its reset: the env's reset callback (``env.on_reset``) clears its
-KV cache and overwrites the kept state with the *reset* state s_0 (the env calls the callback after
-writing the new state). So the first step after a reset is rewarded against Π_h(k_0) — a prediction
-from a one-step history that contains only the new episode, never the previous one.
+A world's history starts fresh at its reset: the env's reward manager calls the term's
+``reset(env_ids)`` from the env's reset, after the new state (qpos, keypoints, clouds, goal label) is
+written (``envs/env.py``: ``TrackEnv._reset``); it clears those worlds' KV cache and overwrites the
+kept state with the *reset* state s_0. So the first step after a reset is rewarded against Π_h(k_0)
+— a prediction from a one-step history holding only the new episode, never the previous one.
+(``reset`` is also a valid ``env.on_reset`` callback for an env whose manager does not call it.)
+
+Non-finite worlds (the env resets them the same step and zeroes their reward) would put NaN into
+their KV cache, where masked-out slots still enter the attention product as 0·NaN: the kept state is
+NaN-scrubbed before it is fed to Π_h.
 
 Each call also fills ``self.log`` (``extras["log"]`` keys): the r_track mean and the prediction error
 in mm (mean Euclidean distance over rewarded fingertips). With ``profile=True`` the predictor call is
@@ -115,20 +121,18 @@ class TrackingReward:
         self.prediction = env.keypoints.clone()   # last k̂ʰ (for visualisation)
         self.predict_seconds, self.calls = 0.0, 0
         self.log: dict[str, torch.Tensor] = {}
-        if hasattr(env, "on_reset"):
-            env.on_reset(self.reset)
 
     def _keep_state(self, ids) -> None:
         """Keep the env's current state (time t) as the next history token of worlds ``ids``."""
         env = self.env
         if isinstance(ids, slice):
-            self._keypoints = env.keypoints.clone()
-            self._clouds = env.object_clouds.clone()
+            self._keypoints = torch.nan_to_num(env.keypoints, 0.0, 0.0, 0.0)
+            self._clouds = torch.nan_to_num(env.object_clouds, 0.0, 0.0, 0.0)
             self._mask = env.object_mask.clone()
             self._label = env.goal_label.clone()
         else:
-            self._keypoints[ids] = env.keypoints[ids]
-            self._clouds[ids] = env.object_clouds[ids]
+            self._keypoints[ids] = torch.nan_to_num(env.keypoints[ids], 0.0, 0.0, 0.0)
+            self._clouds[ids] = torch.nan_to_num(env.object_clouds[ids], 0.0, 0.0, 0.0)
             self._mask[ids] = env.object_mask[ids]
             self._label[ids] = env.goal_label[ids]
 

@@ -26,20 +26,17 @@ class StateEnv:
         self.object_clouds = torch.randn(n, O, P, 3, generator=g) * 0.05
         self.object_mask = torch.tensor([[True, False]] * n)
         self.goal_label = torch.arange(1, n + 1)
-        self._callbacks = []
+        self.terms = []
         self.g = g
-
-    def on_reset(self, fn):
-        self._callbacks.append(fn)
 
     def move(self):
         self.keypoints = self.keypoints + 0.01 * torch.randn(self.keypoints.shape, generator=self.g)
         self.object_clouds = self.object_clouds + 0.001 * torch.randn(self.object_clouds.shape, generator=self.g)
 
-    def reset(self, ids):
+    def reset(self, ids):  # like TrackEnv._reset: new state first, then the reward manager's term.reset
         self.keypoints[ids] = torch.randn(len(ids), 5, 3, generator=self.g) * 0.1
-        for fn in self._callbacks:
-            fn(torch.as_tensor(ids))
+        for term in self.terms:
+            term.reset(torch.as_tensor(ids))
 
 
 def test_tracking_error_norms_hand_computed():
@@ -58,6 +55,7 @@ def test_time_indexing_and_reset_with_constant_position_predictor():
     torch.manual_seed(0)
     env = StateEnv()
     term = TrackingReward(env, predictor=build_model(TINY), norm="l2sq", scale=2.0)
+    env.terms.append(term)
     rewarded = env.keypoint_rewarded
     for step in range(5):
         before = env.keypoints.clone()
@@ -82,6 +80,7 @@ def test_history_restarts_at_reset_random_predictor():
         p.data.normal_(0, 0.2)
     env = StateEnv(n=2)
     term = TrackingReward(env, predictor=model, norm="l1mean")
+    env.terms.append(term)
     inputs = {0: [], 1: []}   # per world: the (keypoints, clouds) tokens fed since its reset
 
     def token(w):

@@ -1,0 +1,21 @@
+# reward=ours (the paper's method): r_track + λ·r_task + energy.
+#   r_track: runners/tracking.py — −scale·‖Π_h(robot keypoint history ≤ t) − kʳ_{t+1}‖² over rewarded fingertips
+#   r_task:  the task yaml's sparse `task_terms` (as reward=task), each weight multiplied by λ = `task_weight`
+#            (applied by runners/train.py before the env is built; the paper fixes λ across tasks without
+#            giving it; the released code sums task + track, i.e. λ = 1)
+#   energy:  the same joint-speed penalties as reward=dense/task
+# The predictor artifact path is filled in by the runner from the source/preprocess/predictor groups.
+scale: 1.0
+task_weight: 1.0       # λ
+task_terms: ${task.task_terms}
+terms:
+  track:
+    func: "runners.tracking:TrackingReward"
+    weight: 10.0       # untuned: ~0.01 m² error of 4 tips -> −0.1 per step, a few times the energy terms
+    params:
+      artifact: null   # filled by runners.train
+      norm: l2sq       # l2sq (paper: squared L2 over rewarded tips) | l1mean (released code: mean |·|)
+      scale: 1.0
+      dtype: float32   # Π_h compute dtype: float32 | bfloat16 (GPU)
+  energy_arm: {func: "envs.rewards:joint_speed_l1", weight: -0.003, params: {part: arm}}
+  energy_hand: {func: "envs.rewards:joint_speed_l1", weight: -0.0003, params: {part: hand}}

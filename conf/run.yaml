@@ -1,0 +1,42 @@
+# Stage 3: PPO (rsl-rl) on TrackEnv with the paper's tracking reward -> <run folder>/run.mcap
+#   python -m trackrl.run                                  # grasp_lift x allegro, reward=ours, paper Π_h
+#   python -m trackrl.run scale=demo                       # embedded CPU demo: tiny Π_h, 8 worlds, few iterations
+#   python -m trackrl.run scale=gpu reward=dense           # 16k worlds on CUDA
+#   python -m trackrl.run resume=true hydra.run.dir=<run folder>     # continue a killed run
+#   python -m trackrl.run -m reward=ours,dense,task seed=0,1,2       # one folder per job
+# The source/preprocess/predictor groups are the ones of conf/predictor_train.yaml: the same cache
+# keys find (or build) the same stage-1/2 artifacts.
+defaults:
+  - source: synthetic
+  - preprocess: default
+  - predictor: paper
+  - task: grasp_lift
+  - robot: allegro
+  - sim: default
+  - reward: ours
+  - agent: ppo
+  - _self_
+  - scale: null          # demo | gpu: size presets (override the values below)
+
+artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
+device: cpu              # cpu | cuda | cuda:N | auto — env (warp), PPO and Π_h (and stage 2 if it must train)
+seed: 0
+num_envs: 64
+episode_length: 600      # control steps (30 s at 20 Hz)
+resume: false            # true: continue from the newest model_<it>.pt in the run folder (hydra.run.dir)
+profile: false           # true: time env.step and Π_h with CUDA-synchronised timers (Perf/pi_h_share)
+eval:
+  steps: 100             # deterministic rollout after training, recorded in run.mcap (0: none)
+  worlds: 2              # worlds drawn on the Foxglove channels
+# stages 1-2, if their artifacts are missing (same meaning as in predictor_train.yaml)
+force: false
+progress: false
+
+hydra:
+  run:
+    dir: outputs/run/${hydra:runtime.choices.task}-${hydra:runtime.choices.robot}-${hydra:runtime.choices.reward}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/run/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}-${hydra:runtime.choices.reward}-seed${seed}
+  job:
+    chdir: false

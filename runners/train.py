@@ -1,0 +1,202 @@
+"""``train(cfg) -> RunResult``: stage 3 as a plain function (``python -m trackrl.run`` wraps it).
+
+Order of work:
+
+1. If the reward has the tracking term, find (or build: stages 1-2) the predictor artifact from the
+   ``source``/``preprocess``/``predictor`` groups (the same cache keys as stages 1-2) and hand its path
+   to the term's params; its digest becomes the run's upstream.
+2. Build the env (``envs.env``) on ``device``; wrap it in :class:`~runners.runner.InstrumentedEnv`.
+3. Build :class:`~runners.runner.TrackrlRunner` (rsl-rl OnPolicyRunner + PPO with the per-robot lr
+   cap) with TensorBoard logs and ``model_<it>.pt`` checkpoints in the run folder; ``resume=true``
+   loads the newest checkpoint there; learn up to ``agent.max_iterations``.
+4. Roll the deterministic policy out for ``eval.steps`` steps, export the actor to ONNX, write
+   ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+from runners.export import export_actor_onnx
+from runners.run_artifact import write_run_artifact
+from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
+from runners.tracking import TrackingReward
+from trackrl.errors import ConfigError, TrackrlError
+from trackrl.stage import setup_torch, to_dict
+
+TRACK_FUNC = "runners.tracking:TrackingReward"
+
+
+@dataclass
+class RunResult:
+    run_dir: Path
+    artifact: Path
+    onnx: Path
+    iterations: int                  # learning iterations completed in total (incl. before a resume)
+    learning_rate: float
+    curves: list[dict] = field(default_factory=list)
+    eval: dict = field(default_factory=dict)
+    resumed_from: int | None = None
+
+
+def resolve_device(device: str) -> str:
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device={device}: CUDA is not available on this machine (use device=cpu)")
+    return device
+
+
+ENV_KEYS = ("task", "robot", "sim", "num_envs", "device", "seed", "episode_length")
+
+
+def tracking_terms(reward_terms: dict) -> list[str]:
+    return [name for name, term in reward_terms.items() if isinstance(term, dict) and term.get("func") == TRACK_FUNC]
+
+
+def env_reward_cfg(reward: dict) -> dict:
+    """The env's reward preset from ours/dense/task: ``task_weight`` (λ) folded into the task terms'
+    weights (the env's RewardManager knows only per-term weights)."""
+    reward = copy.deepcopy(reward)
+    lam = float(reward.pop("task_weight", 1.0))
+    for term in (reward.get("task_terms") or {}).values():
+        term["weight"] = float(term["weight"]) * lam
+    return reward
+
+
+def build_env(c: dict, reward: dict, device: str):
+    """TrackEnv (envs/env.py) from the run config's env keys and the prepared reward preset."""
+    from envs.env import TrackEnv
+
+    env_cfg = {k: copy.deepcopy(c[k]) for k in ENV_KEYS if k in c}
+    env_cfg["device"], env_cfg["reward"] = device, reward
+    return TrackEnv(env_cfg)
+
+
+def find_tracking_term(env) -> TrackingReward | None:
+    """The TrackingReward instance inside the env's reward manager (None for reward=task/dense)."""
+    for term, _params in getattr(env.rewards, "terms", []):
+        if isinstance(term, TrackingReward):
+            return term
+    return None
+
+
+def _predictor_upstream(c: dict, reward: dict) -> dict:
+    """Find/build the stage-2 artifact and give its path to every tracking term; its digest."""
+    found = [(group, name) for group in ("terms", "task_terms")
+             for name in tracking_terms(reward.get(group) or {})]
+    if not found:
+        return {}
+    from trackrl.predictor import predictor_artifact
+
+    # Only the keys stages 1-2 read: `resume`/`force` of the run mean other things there.
+    stage2 = {k: c[k] for k in ("source", "preprocess", "predictor", "artifacts_dir", "device") if k in c}
+    stage2.update(force=bool(c.get("force", False)), resume=True, progress=bool(c.get("progress", False)))
+    art = predictor_artifact(stage2)
+    for group, name in found:
+        params = reward[group][name].get("params") or {}
+        params["artifact"] = str(art.path)
+        params["profile"] = bool(c.get("profile", False))
+        reward[group][name]["params"] = params
+    return {"predictor": art.digest}
+
+
+@torch.inference_mode()
+def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingReward | None, steps: int,
+             worlds: int, dt: float) -> tuple[dict, dict]:
+    """Deterministic rollout from the env's current state; arrays for the first ``worlds`` worlds."""
+    policy = runner.get_inference_policy(device=runner.device)
+    obs = env.get_observations().to(runner.device)
+    w = min(worlds, env.num_envs)
+    rec = {k: [] for k in ("fingertips", "prediction", "clouds", "object_mask", "reward")}
+    rewards, successes = [], []
+    for _ in range(steps):
+        obs, rew, dones, extras = env.step(policy(obs).to(env.device))
+        obs = obs.to(runner.device)
+        rec["fingertips"].append(env.keypoints[:w].float().cpu().numpy())
+        pred = tracking.prediction[:w] if tracking is not None else env.keypoints[:w] * float("nan")
+        rec["prediction"].append(pred.float().cpu().numpy())
+        rec["clouds"].append(env.object_clouds[:w].float().cpu().numpy())
+        rec["object_mask"].append(env.object_mask[:w].cpu().numpy())
+        rec["reward"].append(rew[:w].float().cpu().numpy())
+        rewards.append(float(rew.float().mean()))
+        for k, v in extras.get("log", {}).items():
+            if "success" in k.lower():
+                successes.append(float(torch.as_tensor(v, dtype=torch.float).mean()))
+                break
+    arrays = {k: np.stack(v) for k, v in rec.items()}
+    arrays["rewarded"] = torch.as_tensor(env.keypoint_rewarded).cpu().numpy()
+    arrays["dt"] = np.asarray(dt, dtype=np.float64)
+    err = None
+    if tracking is not None:
+        rew_slots = arrays["rewarded"].astype(bool)
+        err = float(np.linalg.norm(arrays["prediction"] - arrays["fingertips"], axis=-1)[..., rew_slots].mean() * 1000)
+    summary = {"steps": steps, "worlds": env.num_envs, "mean_reward": float(np.mean(rewards)) if rewards else None,
+               "success_rate": float(np.mean(successes)) if successes else None, "pred_err_mm": err}
+    return arrays, summary
+
+
+def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
+    """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None)."""
+    started = time.time()
+    c = to_dict(cfg)
+    run_dir = Path(run_dir or c.get("run_dir") or "outputs/run/manual").absolute()
+    run_dir.mkdir(parents=True, exist_ok=True)
+    device = resolve_device(str(c.get("device", "cpu")))
+    setup_torch(device)
+    torch.manual_seed(int(c.get("seed", 0)))
+    np.random.seed(int(c.get("seed", 0)))
+
+    reward = env_reward_cfg(c["reward"])
+    c_dev = {**c, "device": device}
+    upstream = _predictor_upstream(c_dev, reward)
+    env = build_env(c, reward, device)
+    tracking = find_tracking_term(env)
+    if upstream and tracking is None:
+        raise TrackrlError("reward has a tracking term but the env's reward manager holds no TrackingReward")
+    ienv = InstrumentedEnv(env, tracking, profile=bool(c.get("profile", False)),
+                           check_actions=bool(c["agent"].get("check_for_nan", True)))
+
+    agent = c["agent"]
+    runner = TrackrlRunner(ienv, train_cfg_from(agent, env.num_envs), log_dir=str(run_dir), device=device)
+    runner.logger.sources.append(ienv.perf)
+    start, resumed_from = 0, None
+    if c.get("resume", False):
+        start = runner.resume(run_dir)
+        resumed_from = start - 1
+    total = int(agent["max_iterations"])
+    if total - start > 0:
+        runner.learn(total - start, init_at_random_ep_len=bool(agent.get("init_at_random_ep_len", False)) and start == 0)
+    iterations = max(total, start)
+
+    ev = c.get("eval", {}) or {}
+    arrays, eval_summary = (None, None)
+    if int(ev.get("steps", 0)) > 0:
+        arrays, eval_summary = evaluate(runner, ienv, tracking, int(ev["steps"]), int(ev.get("worlds", 2)),
+                                        float(env.control_dt))
+    actor = runner.alg.get_policy()
+    onnx_path = export_actor_onnx(actor, run_dir / "policy.onnx")
+    actor_blob = {"state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
+                  "obs_groups": runner.cfg["obs_groups"]["actor"], "num_actions": int(env.num_actions),
+                  "class_name": agent["actor"]["class_name"], "config": agent["actor"]}
+    summary = {"iterations": iterations, "learning_rate": float(runner.alg.learning_rate),
+               "agent_steps": iterations * int(agent["num_steps_per_env"]) * env.num_envs,
+               "wall_s": time.time() - started, "run_dir": str(run_dir), "onnx": onnx_path.name,
+               "resumed_from": resumed_from, "device": device}
+    config = c
+    artifact = write_run_artifact(run_dir / "run.mcap", config=config, upstream=upstream, curves=runner.curves,
+                                  summary=summary, eval_arrays=arrays, eval_summary=eval_summary,
+                                  actor_blob=actor_blob, onnx_path=onnx_path)
+    close = getattr(env, "close", None)
+    if callable(close):
+        close()
+    return RunResult(run_dir=run_dir, artifact=artifact, onnx=onnx_path, iterations=iterations,
+                     learning_rate=float(runner.alg.learning_rate), curves=list(runner.curves),
+                     eval=eval_summary or {}, resumed_from=resumed_from)

@@ -1,0 +1,36 @@
+"""Stage 3 entry point: PPO (rsl-rl) with the paper's tracking reward.
+
+    python -m trackrl.run                                   # grasp_lift x allegro, reward=ours
+    python -m trackrl.run scale=demo                        # the embedded CPU demo (few worlds/iterations)
+    python -m trackrl.run scale=gpu device=cuda reward=dense
+    python -m trackrl.run resume=true hydra.run.dir=<run folder>        # continue a killed run
+    python -m trackrl.run -m reward=ours,dense,task seed=0,1,2          # one folder per job
+
+Each run folder holds rsl-rl's TensorBoard logs, checkpoints ``model_<it>.pt``, ``policy.onnx`` and
+``run.mcap`` (schema: :mod:`runners.run_artifact`). The work is :func:`runners.train.train`.
+"""
+
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from trackrl.stage import CONF_DIR, user_errors
+
+
+@hydra.main(config_path=str(CONF_DIR), config_name="run", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
+    from runners.train import train
+
+    with user_errors():
+        result = train(cfg, run_dir=HydraConfig.get().runtime.output_dir)
+        print(f"[trackrl] run folder:   {result.run_dir}")
+        print(f"[trackrl] run artifact: {result.artifact}")
+        print(f"[trackrl] ONNX policy:  {result.onnx}")
+        print(f"[trackrl] TensorBoard:  tensorboard --logdir {result.run_dir}")
+
+
+if __name__ == "__main__":
+    main()
