@@ -98,7 +98,8 @@ def _calibration(rng, root: Path, stamp: str, flipped: bool) -> dict:
     cams = [_look_at(rng, rng.uniform(0.8, 1.1)) for _ in serials]
     master = int(rng.integers(NUM_SERIALS))
     R_m, p_m = cams[master]
-    # table -> master: X_m = R_m^T (X_table - p_m); camera -> master: X_m = R R_c... (3x4 rows)
+    # table -> master: X_m = R_m^T (X_table - p_m); camera c -> master: X_m = R X_c + t with
+    # R = R_m^T R_c, t = R_m^T (p_c - p_m), stored as the row-major 3x4 [R | t]
     ext = {}
     to_master = {}
     for s, (R_c, p_c) in zip(serials, cams):
