@@ -27,6 +27,8 @@ only those worlds' rows (qpos/qvel/ctrl/mocap and per-world model fields).
 
 from __future__ import annotations
 
+import warnings
+
 import mujoco
 import mujoco_warp as mjw
 import numpy as np
@@ -95,7 +97,9 @@ class TrackEnv(VecEnv):
         self.robot.attach_to(self.spec)
         self.task.build(self.spec)
         try:
-            self.mj_model = self.spec.compile()
+            with warnings.catch_warnings():  # attach notes (timestep kept, empty prefix) are expected
+                warnings.simplefilter("ignore", UserWarning)
+                self.mj_model = self.spec.compile()
         except Exception as e:
             raise ConfigError(f"task={self.task.name} robot={self.robot.name}: scene does not compile: {e}") from None
         self._setup_sim(sim)
@@ -180,7 +184,9 @@ class TrackEnv(VecEnv):
         return wp.to_torch(getattr(self.m, field))
 
     def variant_table(self, assets, num_slots, collision):
-        return scene.variant_table(self.spec, assets, num_slots, collision)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return scene.variant_table(self.spec, assets, num_slots, collision)
 
     def write_object_variants(self, ids, geom_ids, body_ids, table, choice, base_friction) -> None:
         """Worlds ``ids`` get objects ``choice`` [n, O] in the slots (mesh + its constants), with the
