@@ -166,3 +166,24 @@ def test_bad_inputs(human_motion_artifact, cfg_overrides, tmp_path):
             train_mod.resolve_device("cuda")
         else:
             raise ConfigError("CUDA is not available (skipped: machine has CUDA)")
+
+
+def test_augmentation_is_rigid_and_adds_distractors(motion):
+    from trackrl.predictor.data import augment, gather, tile_windows
+
+    win = tile_windows(motion, motion.sequences(0), 12, 7)[:6]
+    b = gather(motion, win, 12, 7)
+    g = torch.Generator().manual_seed(0)
+    a = augment(b, motion, g, rotate_z=1.0, translate_xy=0.1, cloud_noise=0.0, random_distractors=2)
+
+    def dists(x):  # fingertip-to-point and fingertip-to-target distances of the real objects
+        real = b.obj_mask[:, 0]
+        pts = x.clouds[:, 3][real]
+        tips = x.kp[:, 3][real.nonzero()[:, 0]]
+        return torch.cdist(tips, pts), (x.kp - x.target).norm(dim=-1)
+
+    (d0, s0), (d1, s1) = dists(b), dists(a)
+    assert torch.allclose(d0, d1, atol=1e-5) and torch.allclose(s0, s1, atol=1e-5)
+    assert not torch.allclose(a.kp, b.kp)                      # it did move the scene
+    assert (a.obj_mask.sum() >= b.obj_mask.sum()) and (a.obj_mask & ~b.obj_mask).any()
+    assert torch.equal(a.obj_mask[:, 0], a.obj_mask[:, -1])    # distractors are static objects

@@ -60,14 +60,16 @@ def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_d
     device = resolve_device(cfg.get("device", "auto"))
     setup_torch(str(device))
 
+    force = bool(cfg.get("force", False))
+
     def make(path: Path) -> None:
         data = load_motion(motion)
+        # force retrains from scratch; otherwise an interrupted run's checkpoint is continued
         train_and_write(pcfg, data, path, key=key, motion_digest=motion.digest, device=device,
-                        resume=bool(cfg.get("resume", True)), tb_dir=tb_dir,
+                        resume=bool(cfg.get("resume", True)) and not force, tb_dir=tb_dir,
                         progress=bool(cfg.get("progress", True)), log=log)
 
-    return cached(STAGE, key, artifacts_dir, make, schema_version=SCHEMA_VERSION,
-                  force=bool(cfg.get("force", False)), log=log)
+    return cached(STAGE, key, artifacts_dir, make, schema_version=SCHEMA_VERSION, force=force, log=log)
 
 
 def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: str,
