@@ -39,14 +39,14 @@ def make_robot(cfg: dict) -> RobotSpec:
         raise ConfigError(f"robot.mjcf={str(path)!r} failed to compile: {e}") from None
     arm = [str(j) for j in cfg.get("arm_joints", [])]
     joints = [model.joint(i).name for i in range(model.njnt)
-              if model.jnt_type[i] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE)]
+              if int(model.jnt_type[i]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))]
     missing = [j for j in arm if j not in joints]
     if missing:
         raise ConfigError(f"robot.arm_joints {missing} are not joints of {path}; it has {joints}")
     acts = [model.actuator(i).name for i in range(model.nu)]
     act_joint = {model.actuator(i).name: model.joint(model.actuator_trnid[i, 0]).name
                  for i in range(model.nu)
-                 if model.actuator_trntype[i] == mujoco.mjtTrn.mjTRN_JOINT}
+                 if int(model.actuator_trntype[i]) == int(mujoco.mjtTrn.mjTRN_JOINT)}
     if "arm_base" not in [model.body(i).name for i in range(model.nbody)]:
         raise ConfigError(f"robot.mjcf={str(path)!r}: needs a body named 'arm_base' (the arm base "
                           "under the world body)")
