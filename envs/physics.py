@@ -52,7 +52,7 @@ COUPLING_SOLIMP = (0.99, 0.999, 0.0001, 0.5, 2.0)
 
 # Solver: Newton with few iterations is the mujoco-warp sweet spot for speed at this contact count.
 SOLVER_ITERATIONS = 20
-SOLVER_LS_ITERATIONS = 10
+SOLVER_LS_ITERATIONS = 20
 
 
 def apply_options(spec: mujoco.MjSpec) -> None:

@@ -101,12 +101,16 @@ def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, home, source="envs/robots/svh.py", couplings=couplings)
 
 
+# Scripted grasp (envs/robots/scripted.py): random search (sample_grasp) then local refinement on
+# the classic MuJoCo model, scored on box positions 1 cm apart, coupled and uncoupled. Followers
+# get k * leader so the uncoupled hand takes the same shape.
+_CLOSE = {"Thumb_Opposition": 0.988, "Thumb_Flexion": 0.348, "Index_Finger_Proximal": 0.646,
+          "Index_Finger_Distal": 0.7, "Middle_Finger_Proximal": 0.69, "Middle_Finger_Distal": 1.251,
+          "Ring_Finger": 0.982, "Pinky": 0.565, "Finger_Spread": 0.174}
 GRASP = {
-    "palm_offset": (-0.05, 0.0, 0.09),
-    "open": {"Thumb_Opposition": 0.9879, "j5": 0.9879},
-    "close": {"Thumb_Opposition": 0.9879, "Thumb_Flexion": 0.8, "Index_Finger_Proximal": 0.7,
-              "Index_Finger_Distal": 1.0, "Middle_Finger_Proximal": 0.7, "Middle_Finger_Distal": 1.0,
-              "Ring_Finger": 0.9, "Pinky": 0.9},
+    "palm_offset": (-0.069, 0.026, 0.061),
+    "open": {"Thumb_Opposition": 0.737, "j5": 0.737, "Thumb_Flexion": 0.113},
+    "close": _CLOSE | {f: k * _CLOSE[ld] for f, ld, k in COUPLINGS},
 }
 
 
