@@ -83,7 +83,8 @@ class CurveLogger(Logger):
             if vals:
                 means[key] = float(torch.cat(vals).mean().item())
         row["log"] = means
-        row["success_rate"] = next((v for k, v in means.items() if "success" in k.lower()), None)
+        row["success_rate"] = means.get("Episode/success", next(
+            (v for k, v in means.items() if "success" in k.lower() and "reward" not in k.lower()), None))
         if self.rewbuffer:
             row["mean_return"] = float(sum(self.rewbuffer) / len(self.rewbuffer))
             row["mean_episode_length"] = float(sum(self.lenbuffer) / len(self.lenbuffer))

@@ -26,7 +26,7 @@ from omegaconf import DictConfig
 
 from runners.export import export_actor_onnx
 from runners.run_artifact import write_run_artifact
-from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
+from runners.runner import InstrumentedEnv, TrackrlRunner, latest_checkpoint, train_cfg_from
 from runners.tracking import TrackingReward
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.stage import setup_torch, to_dict
@@ -94,12 +94,19 @@ def _predictor_upstream(c: dict, reward: dict) -> dict:
              for name in tracking_terms(reward.get(group) or {})]
     if not found:
         return {}
-    from trackrl.predictor import predictor_artifact
+    from trackrl.artifacts import Artifact
+    from trackrl.predictor import STAGE, SCHEMA_VERSION, predictor_artifact
 
-    # Only the keys stages 1-2 read: `resume`/`force` of the run mean other things there.
-    stage2 = {k: c[k] for k in ("source", "preprocess", "predictor", "artifacts_dir", "device") if k in c}
-    stage2.update(force=bool(c.get("force", False)), resume=True, progress=bool(c.get("progress", False)))
-    art = predictor_artifact(stage2)
+    given = {(reward[g][n].get("params") or {}).get("artifact") for g, n in found} - {None, ""}
+    if len(given) > 1:
+        raise ConfigError(f"reward: tracking terms name different predictor artifacts {sorted(given)}")
+    if given:  # an explicit artifact path wins over the cache lookup
+        art = Artifact(Path(given.pop()), stage=STAGE, schema_version=SCHEMA_VERSION)
+    else:
+        # Only the keys stages 1-2 read: `resume`/`force` of the run mean other things there.
+        stage2 = {k: c[k] for k in ("source", "preprocess", "predictor", "artifacts_dir", "device") if k in c}
+        stage2.update(force=bool(c.get("force", False)), resume=True, progress=bool(c.get("progress", False)))
+        art = predictor_artifact(stage2)
     for group, name in found:
         params = reward[group][name].get("params") or {}
         params["artifact"] = str(art.path)
@@ -127,10 +134,9 @@ def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingRewa
         rec["object_mask"].append(env.object_mask[:w].cpu().numpy())
         rec["reward"].append(rew[:w].float().cpu().numpy())
         rewards.append(float(rew.float().mean()))
-        for k, v in extras.get("log", {}).items():
-            if "success" in k.lower():
-                successes.append(float(torch.as_tensor(v, dtype=torch.float).mean()))
-                break
+        ended = int(dones.sum())
+        if ended and "Episode/success" in extras.get("log", {}):   # mean over the episodes ended now
+            successes += [float(extras["log"]["Episode/success"])] * ended
     arrays = {k: np.stack(v) for k, v in rec.items()}
     arrays["rewarded"] = torch.as_tensor(env.keypoint_rewarded).cpu().numpy()
     arrays["dt"] = np.asarray(dt, dtype=np.float64)
@@ -151,12 +157,16 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
     run_dir.mkdir(parents=True, exist_ok=True)
     device = resolve_device(str(c.get("device", "cpu")))
     setup_torch(device)
-    torch.manual_seed(int(c.get("seed", 0)))
-    np.random.seed(int(c.get("seed", 0)))
+    if c.get("resume", False) and latest_checkpoint(run_dir) is None:   # before any expensive work
+        raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
+                          f"hydra.run.dir to the folder of the run to continue, or resume=false")
 
     reward = env_reward_cfg(c["reward"])
     c_dev = {**c, "device": device}
     upstream = _predictor_upstream(c_dev, reward)
+    # seeded after stages 1-2 (which draw random numbers only when they must train)
+    torch.manual_seed(int(c.get("seed", 0)))
+    np.random.seed(int(c.get("seed", 0)))
     env = build_env(c, reward, device)
     tracking = find_tracking_term(env)
     if upstream and tracking is None:
@@ -173,7 +183,15 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
         resumed_from = start - 1
     total = int(agent["max_iterations"])
     if total - start > 0:
-        runner.learn(total - start, init_at_random_ep_len=bool(agent.get("init_at_random_ep_len", False)) and start == 0)
+        try:
+            runner.learn(total - start, init_at_random_ep_len=bool(agent.get("init_at_random_ep_len", False)) and start == 0)
+        except RuntimeError as e:  # torch refuses e.g. a NaN std: say why if the networks diverged
+            bad = [n for n, p in runner.alg.get_policy().named_parameters() if not torch.isfinite(p).all()]
+            if bad:
+                raise TrackrlError(f"PPO stopped at iteration {runner.current_learning_iteration}: actor "
+                                   f"parameters {bad[:3]} are non-finite (training diverged; try a lower "
+                                   f"agent.algorithm.max_learning_rate / robot.max_lr) [{e}]") from e
+            raise
     iterations = max(total, start)
 
     ev = c.get("eval", {}) or {}

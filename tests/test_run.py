@@ -1,0 +1,133 @@
+"""Stage 3 end to end on CPU: presets, 2-iteration PPO runs, resume, run.mcap, bad inputs.
+
+Small everywhere: 4 worlds, 4 steps per env, a 2-epoch tiny Π_h on the session's small synthetic
+human_motion artifact (tests/conftest.py), episodes of 20 steps. One env build is ~10 s here.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from runners.train import env_reward_cfg, train
+from trackrl.artifacts import Artifact
+from trackrl.errors import ConfigError, TrackrlError
+from trackrl.stage import compose, to_dict
+
+torch.set_num_threads(1)
+SMALL_PREDICTOR = ["predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32",
+                   "predictor.model.pointnet=[16,32]", "predictor.train.window=16",
+                   "predictor.train.batch_size=8", "predictor.train.warmup_steps=10", "predictor.train.epochs=2",
+                   "predictor.eval.stride=6", "predictor.eval.horizons=[2,5]"]
+SMALL_RUN = ["num_envs=4", "episode_length=20", "agent.num_steps_per_env=4", "agent.minibatch_size=16",
+             "agent.save_interval=1", "agent.algorithm.num_learning_epochs=2", "agent.actor.hidden_dims=[32,32]",
+             "agent.critic.hidden_dims=[32,32]", "eval.steps=3", "device=cpu"]
+
+
+@pytest.fixture(scope="module")
+def overrides(human_motion_overrides):
+    return human_motion_overrides + SMALL_PREDICTOR + SMALL_RUN
+
+
+def cfg(overrides, *extra):
+    return compose("run", list(overrides) + list(extra))
+
+
+@pytest.fixture(scope="module")
+def straight(overrides, tmp_path_factory):
+    """reward=ours, 4 iterations in one go (also the reference of the resume test)."""
+    return train(cfg(overrides, "agent.max_iterations=4"), run_dir=tmp_path_factory.mktemp("straight"))
+
+
+def test_presets_compose():
+    ours, dense, task = (to_dict(compose("run", [f"reward={r}"]))["reward"] for r in ("ours", "dense", "task"))
+    assert set(ours["terms"]) == {"track", "energy_arm", "energy_hand"}
+    assert ours["terms"]["track"]["func"] == "runners.tracking:TrackingReward"
+    assert ours["task_terms"] == task["task_terms"] and set(task["task_terms"]) == {"goal_progress", "near_goal"}
+    assert "track" not in dense["terms"] and set(dense["task_terms"]) >= {"fingertip_delta", "lift"}
+    # λ multiplies every task term of reward=ours and nothing else
+    lam = to_dict(compose("run", ["reward=ours", "reward.task_weight=0.5"]))["reward"]
+    env_reward = env_reward_cfg(lam)
+    assert "task_weight" not in env_reward
+    assert env_reward["task_terms"]["goal_progress"]["weight"] == 0.5 * task["task_terms"]["goal_progress"]["weight"]
+    assert env_reward["terms"]["track"]["weight"] == ours["terms"]["track"]["weight"]
+    demo = to_dict(compose("run", ["scale=demo"]))
+    assert demo["predictor"]["model"]["layers"] == 2 and demo["num_envs"] == 8
+    assert to_dict(compose("run", ["robot=allegro"]))["agent"]["algorithm"]["max_learning_rate"] == 5e-3
+
+
+def test_unknown_reward_preset_is_a_clear_hydra_error():
+    from hydra.errors import MissingConfigException
+
+    with pytest.raises(MissingConfigException, match="reward"):
+        compose("run", ["reward=nope"])
+
+
+def test_ours_run_writes_logs_checkpoints_and_run_mcap(straight, human_motion_artifact):
+    run = straight
+    assert run.iterations == 4 and [r["iteration"] for r in run.curves] == [0, 1, 2, 3]
+    assert sorted(p.name for p in run.run_dir.glob("model_*.pt")) == [f"model_{i}.pt" for i in range(4)]
+    assert list(run.run_dir.glob("events.out.tfevents.*"))
+    art = Artifact(run.artifact, stage="run", schema_version=1)
+    assert set(art.meta.upstream) == {"predictor"}
+    topics = art.topics()
+    assert topics["/train/iteration"] == 4 and topics["/eval/scene"] == 3 and topics["/eval/objects"] == 3
+    last = list(art.messages("/train/iteration"))[-1]
+    assert last["agent_steps"] == 4 * 4 * 4 and last["env_steps_per_s"] > 0
+    assert {"/track/r_track", "/track/pred_err_mm", "Episode_Reward/track", "Episode/success"} <= set(last["log"])
+    assert last["log"]["/track/r_track"] < 0 and last["log"]["/track/pred_err_mm"] > 0
+    ev = art.arrays("eval.npz")
+    assert ev["fingertips"].shape == (3, 2, 5, 3) and ev["prediction"].shape == (3, 2, 5, 3)
+    assert torch.isfinite(torch.as_tensor(ev["prediction"])).all()
+    blob = art.torch("actor.pt")
+    assert blob["obs_groups"] == ["policy", "cloud"] and "obs_normalizer._mean" in blob["state_dict"]
+    assert art.attachment("policy.onnx")[:2] and run.onnx.exists()
+
+
+@pytest.mark.parametrize("reward", ["dense", "task"])
+def test_two_iteration_runs_of_the_other_presets(overrides, reward, tmp_path):
+    run = train(cfg(overrides, f"reward={reward}", "agent.max_iterations=2", "eval.steps=0"), run_dir=tmp_path)
+    art = Artifact(run.artifact, stage="run", schema_version=1)
+    assert run.iterations == 2 and art.meta.upstream == {}          # no predictor behind these presets
+    log = list(art.messages("/train/iteration"))[-1]["log"]
+    assert not any(k.startswith("/track") or k == "Episode_Reward/track" for k in log)
+    assert ("Episode_Reward/lift" in log) == (reward == "dense")
+
+
+def test_resume_continues_iterations_lr_and_normaliser(overrides, straight, tmp_path):
+    c = cfg(overrides, "agent.max_iterations=4")
+    # a run "killed" after 2 of its 4 iterations = a run configured for 2, then resumed to 4
+    half = train(cfg(overrides, "agent.max_iterations=2", "eval.steps=0"), run_dir=tmp_path)
+    lr_at_kill = half.learning_rate
+    assert lr_at_kill != pytest.approx(1e-4)                       # the adaptive schedule moved it
+    resumed = train(compose("run", list(overrides) + ["agent.max_iterations=4", "resume=true"]), run_dir=tmp_path)
+    assert resumed.resumed_from == 1 and resumed.iterations == straight.iterations == 4
+    assert [r["iteration"] for r in resumed.curves] == [0, 1, 2, 3]
+    assert resumed.curves[2]["learning_rate"] != pytest.approx(1e-4 * 1.5 ** 0)  # started from the saved lr
+    assert resumed.learning_rate == pytest.approx(straight.learning_rate, rel=1e-9)
+    a = torch.load(straight.run_dir / "model_3.pt", weights_only=False)["actor_state_dict"]
+    b = torch.load(tmp_path / "model_3.pt", weights_only=False)["actor_state_dict"]
+    assert a["obs_normalizer.count"] == b["obs_normalizer.count"] == 4 * 4 * 4
+    num = sum((a[k].float() - b[k].float()).norm() ** 2 for k in a if "weight" in k or "bias" in k) ** 0.5
+    den = sum(a[k].float().norm() ** 2 for k in a if "weight" in k or "bias" in k) ** 0.5
+    print(f"resume: relative actor weight difference straight vs 2+resume+2: {float(num / den):.2e}")
+    assert float(num / den) < 0.05
+
+
+def test_resume_without_checkpoint_is_refused(overrides, tmp_path):
+    with pytest.raises(ConfigError, match="no checkpoint"):
+        train(cfg(overrides, "resume=true"), run_dir=tmp_path / "empty")
+
+
+def test_nan_policy_output_stops_with_a_clear_error(overrides, tmp_path, monkeypatch):
+    # a NaN std parameter: torch refuses to sample; reported as diverged parameters
+    bad_std = cfg(overrides, "reward=task", "agent.max_iterations=1", "agent.actor.distribution_cfg.init_std=nan")
+    with pytest.raises(TrackrlError, match="non-finite"):
+        train(bad_std, run_dir=tmp_path / "std")
+    # a NaN action mean (diverged weights): rsl-rl samples NaN actions; stopped before the env sees them
+    from runners.models import PointNetMLPModel
+
+    real = PointNetMLPModel.get_latent
+    monkeypatch.setattr(PointNetMLPModel, "get_latent", lambda self, *a, **k: real(self, *a, **k) * float("nan"))
+    with pytest.raises(TrackrlError, match="NaN/inf actions"):
+        train(cfg(overrides, "reward=task", "agent.max_iterations=1"), run_dir=tmp_path / "mean")
