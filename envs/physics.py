@@ -8,7 +8,10 @@ Timing. The released code runs IsaacGym at dt 1/120 s with 2 substeps (an effect
 and the policy acts every :data:`CONTROL_DECIMATION` = 12 physics steps (20 Hz). With the position
 servos of the robots (arm kp up to 1500 on 0.1 armature, hand kp 40 on 0.01 armature) and the
 ``implicitfast`` integrator (servo damping integrated implicitly) this step is stable: measured in
-``tests/test_robots_physics.py`` (random actions for 5 s, every robot, stays finite and in range).
+``tests/test_robots_physics.py`` (random actions for 5 s, every robot, stays finite and in range;
+the scripted grasp lifts its box). The same tests also pass at the released code's 1/120 s with 6
+steps per action (what ``conf/sim/default.yaml`` runs), so either works; 1/240 s is the safer one
+for stiff contacts (contact solref 0.01 s is below 2 dt at 1/120 s, where MuJoCo softens it).
 
 Collision groups (MuJoCo's contype/conaffinity rule: two geoms touch if ``contype1 & conaffinity2``
 or ``contype2 & conaffinity1``):
@@ -55,10 +58,10 @@ SOLVER_ITERATIONS = 20
 SOLVER_LS_ITERATIONS = 20
 
 
-def apply_options(spec: mujoco.MjSpec) -> None:
+def apply_options(spec: mujoco.MjSpec, timestep: float = TIMESTEP) -> None:
     """Set the scene-wide simulation options (call once on the scene spec, robots and tasks alike)."""
     spec.compiler.degree = False  # every angle in trackrl is in radians
-    spec.option.timestep = TIMESTEP
+    spec.option.timestep = timestep
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON

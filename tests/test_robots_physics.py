@@ -1,5 +1,7 @@
 """Robot physics on mujoco-warp's CPU device: random actions stay sane, the scripted grasp lifts a box,
-SVH couplings hold. One compiled warp model per robot variant (module-scoped), few worlds."""
+SVH couplings hold. One compiled warp model per robot variant and timestep (module-scoped), few
+worlds. Timesteps: envs.physics.TIMESTEP (1/240 s) and the released code's 1/120 s that
+conf/sim/default.yaml runs; control stays at 20 Hz."""
 
 from __future__ import annotations
 
@@ -18,24 +20,27 @@ VARIANTS = {"allegro": [], "xhand": [], "svh": [], "svh_uncoupled": ["coupled=fa
 NWORLD = 4
 SECONDS = 5.0
 LIMIT_SLACK = 0.05   # rad: joint limits are soft constraints; "far past" means beyond this
+CASES = [(v, dt) for dt in (physics.TIMESTEP, 1.0 / 120.0) for v in VARIANTS]
+IDS = [f"{v}-dt{round(1 / dt)}" for v, dt in CASES]
 
 
 def _robot(variant):
     return load_robot(robot_config(variant.split("_")[0], VARIANTS[variant]))
 
 
-@pytest.fixture(scope="module", params=list(VARIANTS))
+@pytest.fixture(scope="module", params=CASES, ids=IDS)
 def random_rollout(request):
     """4 worlds, table + box + robot, uniform random actions at 20 Hz for 5 simulated seconds."""
-    robot = _robot(request.param)
-    model = scripted.grasp_scene(robot).compile()
+    variant, dt = request.param
+    robot = _robot(variant)
+    model = scripted.grasp_scene(robot, timestep=dt).compile()
     qpos0 = model.qpos0.copy()
     for joint, value in robot.home_qpos.items():
         qpos0[model.joint(joint).qposadr[0]] = value
     act_ids = np.array([model.actuator(n).id for n in robot.actuators])
     ctrl = np.zeros((NWORLD, model.nu), np.float32)
     ctrl[:, act_ids] = robot.home_ctrl()
-    sim = WarpSim(model, NWORLD, steps_per_call=physics.CONTROL_DECIMATION, qpos0=qpos0,
+    sim = WarpSim(model, NWORLD, steps_per_call=int(round(physics.CONTROL_DT / dt)), qpos0=qpos0,
                   ctrl0=ctrl[0], nconmax=96, njmax=384)
     gen = torch.Generator().manual_seed(0)
     na = len(robot.arm_actuators)
@@ -54,7 +59,7 @@ def random_rollout(request):
         q = sim.qpos
         finite &= bool(np.isfinite(q).all() and np.isfinite(sim.qvel).all())
         worst_excess = max(worst_excess, float(np.max(np.maximum(q[:, adr] - hi, lo - q[:, adr]))))
-    return request.param, finite, worst_excess, sim.ncon
+    return variant, finite, worst_excess, sim.ncon
 
 
 def test_random_actions_stay_finite_and_within_limits(random_rollout):
@@ -63,10 +68,11 @@ def test_random_actions_stay_finite_and_within_limits(random_rollout):
     assert worst_excess < LIMIT_SLACK, f"{variant}: a joint went {worst_excess:.3f} rad past its limit"
 
 
-@pytest.fixture(scope="module", params=list(VARIANTS))
+@pytest.fixture(scope="module", params=CASES, ids=IDS)
 def grasp(request):
-    robot = _robot(request.param)
-    return request.param, robot, scripted.run_grasp(robot, nworld=1)
+    variant, dt = request.param
+    robot = _robot(variant)
+    return variant, robot, scripted.run_grasp(robot, nworld=1, timestep=dt)
 
 
 def test_scripted_grasp_lifts_and_holds_box(grasp):

@@ -54,10 +54,10 @@ def palm_ik(robot: RobotSpec, target_pos, target_rot=PALM_DOWN, q_start=None, it
     return d.qpos[adr].copy()
 
 
-def grasp_scene(robot: RobotSpec, box_pos=(0.0, 0.0)) -> mujoco.MjSpec:
+def grasp_scene(robot: RobotSpec, box_pos=(0.0, 0.0), timestep: float = physics.TIMESTEP) -> mujoco.MjSpec:
     """Table + robot + a free 5.5 cm box (body ``box``) resting on the table at ``box_pos``."""
     scene = mujoco.MjSpec()
-    physics.apply_options(scene)
+    physics.apply_options(scene, timestep)
     physics.add_table(scene)
     robot.attach_to(scene)
     body = scene.worldbody.add_body(name="box", pos=[box_pos[0], box_pos[1], BOX_HALF])
@@ -105,10 +105,12 @@ def _interp(keys, time: float):
 
 
 def run_grasp(robot: RobotSpec, nworld: int = 1, device: str = "cpu", box_xy=(0.0, 0.0),
-              grasp: dict | None = None, record_every: int = 12) -> dict:
-    """Run the scripted grasp on mujoco-warp; returns lift/hold numbers and a recorded trajectory."""
+              grasp: dict | None = None, timestep: float = physics.TIMESTEP) -> dict:
+    """Run the scripted grasp on mujoco-warp; returns lift/hold numbers and a recorded trajectory
+    (one sample per 20 Hz control step)."""
     grasp = grasp or importlib.import_module(f"envs.robots.{robot.name}").GRASP
-    model = grasp_scene(robot, box_xy).compile()
+    record_every = int(round(physics.CONTROL_DT / timestep))
+    model = grasp_scene(robot, box_xy, timestep).compile()
     keys = plan(robot, grasp, model, box_xy)
     qpos0 = model.qpos0.copy()
     for j, v in robot.home_qpos.items():
@@ -119,14 +121,14 @@ def run_grasp(robot: RobotSpec, nworld: int = 1, device: str = "cpu", box_xy=(0.
     sim = WarpSim(model, nworld, steps_per_call=record_every, device=device, qpos0=qpos0,
                   ctrl0=ctrl, nconmax=96, njmax=384)
     box_body = model.body("box").id
-    n_calls = int(round(PHASES[-1][1] / (physics.TIMESTEP * record_every)))
+    n_calls = int(round(PHASES[-1][1] / (timestep * record_every)))
     times, box_z, qpos = [], [], []
     for i in range(n_calls):
-        time = i * record_every * physics.TIMESTEP
+        time = i * record_every * timestep
         ctrl[act_ids] = _interp(keys, time)
         sim.set_ctrl(ctrl)
         sim.step()
-        times.append(time + record_every * physics.TIMESTEP)
+        times.append(time + record_every * timestep)
         box_z.append(sim.xpos[:, box_body, 2])
         qpos.append(sim.qpos)
     times, box_z, qpos = np.array(times), np.array(box_z), np.array(qpos)

@@ -78,7 +78,9 @@ class RobotSpec:
         frame = scene.worldbody.add_frame(name=f"{prefix}robot_frame")
         with warnings.catch_warnings():  # "empty prefix may prevent saving": names are unique here
             warnings.simplefilter("ignore", UserWarning)
-            scene.attach(self.build(), prefix=prefix, frame=frame)
+            child = self.build()
+            child.option.timestep = scene.option.timestep  # the scene's options win anyway
+            scene.attach(child, prefix=prefix, frame=frame)
         return frame
 
     @cached_property
