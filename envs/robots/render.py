@@ -3,7 +3,7 @@
     MUJOCO_GL=osmesa python -m envs.robots.render [--out docs/robots] [--width 640 --height 480]
 
 (osmesa: Debian's ``libosmesa6``; any MuJoCo GL backend works.) Each picture has two views: a
-three-quarter view of arm and hand, and a close-up of the hand from the front-left.
+three-quarter view of arm and hand, and a close-up of the hand from the front, slightly below the palm (thumb visible).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def render(robot, width: int = 640, height: int = 480) -> np.ndarray:
         views = []
         palm = data.xpos[model.body(robot.palm_body).id]
         for lookat, distance, azimuth, elevation in (((-0.2, 0.0, 0.2), 1.5, 140, -22),
-                                                     (tuple(palm), 0.45, 210, -25)):
+                                                     (tuple(palm - [0, 0, 0.04]), 0.42, 155, 8)):
             cam = mujoco.MjvCamera()
             cam.lookat[:] = lookat
             cam.distance, cam.azimuth, cam.elevation = distance, azimuth, elevation
