@@ -52,8 +52,9 @@ def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/allegro.py")
 
 # Scripted grasp (envs/robots/scripted.py): palm centre relative to the box centre, open and closed
-# hand poses. Found by random search over the classic-MuJoCo model (sample_grasp), picked for lifting
-# the box from 5 positions 1 cm apart; checked on mujoco-warp in tests/test_robots_physics.py.
+# hand poses. Found by `python -m envs.robots.scripted --robot allegro --search 1500` (random
+# search over sample_grasp on classic MuJoCo, worst lift over 5 box positions 1 cm apart), rounded;
+# checked on mujoco-warp in tests/test_robots_physics.py.
 # The fingers hook over the box's far side and under it, the thumb presses it from the wrist side.
 FINGER_CLOSE = {"j1": 1.519, "j2": 1.68, "j3": 0.612}
 GRASP = {

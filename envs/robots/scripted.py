@@ -143,3 +143,66 @@ def run_grasp(robot: RobotSpec, nworld: int = 1, device: str = "cpu", box_xy=(0.
             for f, ld, k in robot.couplings]
     result["coupling_error"] = max(errs) if errs else 0.0
     return result
+
+
+# ------------------------------------------------------------------ finding a hand's GRASP constants
+def classic_lift(robot: RobotSpec, grasp: dict, box_xy=(0.0, 0.0), model=None) -> float:
+    """Lowest box lift during the hold, on classic MuJoCo (fast, CPU): the search objective."""
+    model = model or grasp_scene(robot, box_xy).compile()
+    data = mujoco.MjData(model)
+    keys = plan(robot, grasp, model, box_xy)
+    for joint, value in robot.home_qpos.items():
+        data.qpos[model.joint(joint).qposadr[0]] = value
+    act_ids = [model.actuator(n).id for n in robot.actuators]
+    box, t = model.body("box").id, dict(PHASES)
+    lowest = np.inf
+    for i in range(int(t["hold"] / model.opt.timestep)):
+        time = i * model.opt.timestep
+        data.ctrl[act_ids] = _interp(keys, time)
+        mujoco.mj_step(model, data)
+        if time >= t["lift"]:
+            lowest = min(lowest, data.xpos[box][2])
+    return float(lowest - BOX_HALF)
+
+
+def search_grasp(robot: RobotSpec, samples: int, seed: int = 0,
+                 offsets=((0, 0), (0.01, 0), (-0.01, 0), (0, 0.01), (0, -0.01))) -> tuple[float, dict]:
+    """Random search over the robot module's ``sample_grasp(rng)`` for the grasp whose worst lift
+    over box positions ``offsets`` is highest. How each module's GRASP constant was found."""
+    sample = importlib.import_module(f"envs.robots.{robot.name}").sample_grasp
+    models = {o: grasp_scene(robot, o).compile() for o in offsets}
+    rng = np.random.default_rng(seed)
+    best = (-np.inf, None)
+    for _ in range(samples):
+        grasp = sample(rng)
+        worst = np.inf
+        for o in offsets:  # stop at the first failing position: most samples fail at once
+            worst = min(worst, classic_lift(robot, grasp, o, models[o]))
+            if worst < 0.10:
+                break
+        if worst > best[0]:
+            best = (worst, grasp)
+    return best
+
+
+if __name__ == "__main__":
+    import argparse
+    import json
+
+    from envs.robots.registry import load_robot, robot_config
+
+    parser = argparse.ArgumentParser(description="Run the scripted grasp, or search for GRASP constants")
+    parser.add_argument("--robot", default="allegro")
+    parser.add_argument("--override", nargs="*", default=[], help="robot config dotlist, e.g. coupled=false")
+    parser.add_argument("--search", type=int, default=0, help="random-search this many grasps")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    spec = load_robot(robot_config(args.robot, args.override))
+    if args.search:
+        score, found = search_grasp(spec, args.search, args.seed)
+        print(f"worst lift {score:.3f} m: {json.dumps(found)}")
+    else:
+        res = run_grasp(spec)
+        print(f"{args.robot}: box lifted {res['lift'][0]:.3f} m, lowest during the "
+              f"{res['hold_seconds']:.0f} s hold {res['hold_min_lift'][0]:.3f} m, "
+              f"coupling error {res['coupling_error']:.4f} rad")

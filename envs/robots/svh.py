@@ -101,9 +101,10 @@ def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, home, source="envs/robots/svh.py", couplings=couplings)
 
 
-# Scripted grasp (envs/robots/scripted.py): random search (sample_grasp) then local refinement on
-# the classic MuJoCo model, scored on box positions 1 cm apart, coupled and uncoupled. Followers
-# get k * leader so the uncoupled hand takes the same shape.
+# Scripted grasp (envs/robots/scripted.py): `python -m envs.robots.scripted --robot svh --search
+# 1200` found one candidate; a local Gaussian refinement of it (a one-off script, not kept), scored
+# on 3 box positions coupled and 1 uncoupled, gave these values. Followers get k * leader so the
+# uncoupled hand takes the same shape. The thumb brushes the box on the way down; it still holds.
 _CLOSE = {"Thumb_Opposition": 0.988, "Thumb_Flexion": 0.348, "Index_Finger_Proximal": 0.646,
           "Index_Finger_Distal": 0.7, "Middle_Finger_Proximal": 0.69, "Middle_Finger_Distal": 1.251,
           "Ring_Finger": 0.982, "Pinky": 0.565, "Finger_Spread": 0.174}

@@ -47,8 +47,8 @@ def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/xhand.py")
 
 
-# Scripted grasp (envs/robots/scripted.py), found by random search (sample_grasp) on the classic
-# MuJoCo model and picked for lifting the box from 5 positions 1 cm apart: the fingers hook the far
+# Scripted grasp (envs/robots/scripted.py), found by `python -m envs.robots.scripted --robot xhand
+# --search 1200` (worst lift over 5 box positions 1 cm apart), rounded: the fingers hook the far
 # side, the thumb (swung fully out) presses the near side.
 GRASP = {
     "palm_offset": (-0.058, 0.026, 0.099),
