@@ -179,3 +179,20 @@ def test_actuator_count_must_match_action_spec(robots):
     short = dataclasses.replace(allegro, hand_actuators=allegro.hand_actuators[:-1])
     with pytest.raises(ConfigError, match="23 actuators but the action spec has 22"):
         short.validate()
+
+
+def test_hydra_overrides_reach_the_robot(tmp_path):
+    """`robot=svh robot.coupled=false` and `robot=custom robot.mjcf=...` through Hydra's composition."""
+    from trackrl.stage import CONF_DIR, compose, to_dict
+
+    if not (CONF_DIR / "env.yaml").is_file():
+        pytest.skip("conf/env.yaml (the env stage config) is not there to compose")
+    cfg = to_dict(compose("env", ["robot=svh", "robot.coupled=false"]).robot)
+    assert load_robot(cfg).num_actions == 27
+    path = tmp_path / "svh.xml"
+    path.write_text(load_robot(robot_config("svh")).build().to_xml())
+    keypoints = "[" + ",".join(f"{{human:{h},sites:[{s}]}}" for h, s in zip(
+        HUMAN_ORDER, ["thumb_tip", "index_tip", "middle_tip", "ring_tip", "pinky_tip"])) + "]"
+    cfg = to_dict(compose("env", ["robot=custom", f"robot.mjcf={path}", f"robot.keypoints={keypoints}"]).robot)
+    custom = load_robot(cfg)
+    assert custom.num_actions == 16 and custom.model.neq == 11

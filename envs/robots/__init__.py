@@ -1,7 +1,8 @@
 """Robots: xArm7 + Allegro / XHand / Schunk SVH built from primitives, keypoint maps, kinematics.
 
 Public API: :class:`RobotSpec`, :class:`KeypointSlot` (``spec.py``), :func:`load_robot` and
-:func:`known_robots` (``registry.py``), :func:`keypoint_chain` (``kinematics.py``).
+:func:`known_robots` (``registry.py``), :class:`~envs.robots.kinematics.KeypointKinematics`
+(``kinematics.py``), the scripted grasp (``scripted.py``), pictures (``render.py``).
 """
 
 from envs.robots.registry import known_robots, load_robot
