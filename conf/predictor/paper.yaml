@@ -14,7 +14,8 @@ model:
   max_timestep: 256
   output: delta          # next = input + Δ | absolute (code)
 train:
-  epochs: 400
+  epochs: 2000           # code: 2000 (an epoch = every training position scored once)
+  checkpoint_every: 100  # epochs between checkpoints / validation losses (epochs are short)
   batch_size: 64         # code: 64
   window: 128            # steps per training window (>= receptive field layers*(L-1)+1 = 91)
   lr: 1.0e-4             # code: AdamW 1e-4, wd 0.01

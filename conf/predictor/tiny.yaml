@@ -11,6 +11,7 @@ model:
   pointnet: [32, 64]
 train:
   epochs: 30
+  checkpoint_every: 5
   batch_size: 32
   window: 32             # >= receptive field 2*(8-1)+1 = 15
   lr: 1.0e-3

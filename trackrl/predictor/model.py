@@ -108,15 +108,20 @@ class PointNet(nn.Module):
         for w in widths:
             layers += [nn.Linear(d, w), nn.ReLU()]
             d = w
-        self.mlp = nn.Sequential(*layers)
+        # the last ReLU is applied after the max-pool: relu(max(x)) == max(relu(x)) exactly, and
+        # it saves a pass over the widest per-point activations
+        self.mlp = nn.Sequential(*layers[:-1])
         self.out = nn.Linear(d, hidden)
+
+    def _encode(self, points: torch.Tensor) -> torch.Tensor:
+        return self.out(torch.relu(self.mlp(points).max(dim=-2).values))
 
     def forward(self, points: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """[..., P, 3] (mask [...]) -> [..., hidden]."""
         if mask is None:
-            return self.out(self.mlp(points).max(dim=-2).values)
+            return self._encode(points)
         out = points.new_zeros(*points.shape[:-2], self.out.out_features)
-        out[mask] = self.out(self.mlp(points[mask]).max(dim=-2).values).to(out.dtype)
+        out[mask] = self._encode(points[mask]).to(out.dtype)
         return out
 
 

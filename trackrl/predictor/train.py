@@ -6,7 +6,8 @@
 Teacher forcing over windows of the training split (:mod:`trackrl.predictor.data`), loss on the
 normalised next-step error (MSE; ``l1`` as in the released code), Gaussian noise on *input*
 keypoints only, scene-consistent augmentation, AdamW with linear warmup + cosine decay, gradient
-clipping, bf16 autocast on CUDA. A checkpoint is written after every epoch next to the artifact;
+clipping, bf16 autocast on CUDA. A checkpoint is written after every ``checkpoint_every`` epochs
+(and the last) next to the artifact, with the validation loss;
 ``resume=true`` continues from it (same data order: each epoch's shuffle and augmentation are
 seeded by (seed, epoch)). A non-finite loss stops the job with one message and leaves the last
 good checkpoint in place. TensorBoard scalars go to the Hydra run folder.
@@ -115,6 +116,7 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
         bar = tqdm(total=total, initial=step, desc="predictor", dynamic_ncols=True, mininterval=2)
     t0, steps_run = time.perf_counter(), 0
     noise = float(tc["input_noise"])
+    every = max(1, int(tc.get("checkpoint_every", 1)))
     aug = dict(rotate_z=float(tc["rotate_z"]), translate_xy=float(tc["translate_xy"]),
                cloud_noise=float(tc["cloud_noise"]), random_distractors=int(tc["random_distractors"]))
     while epoch < int(tc["epochs"]):
@@ -151,7 +153,9 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
                 writer.add_scalar("train/loss", lv, step)
                 writer.add_scalar("train/lr", sched.get_last_lr()[0], step)
         entry = {"epoch": epoch, "step": step, "train_loss": sum(losses) / len(losses)}
-        if val_windows is not None and val_windows.numel():
+        epoch += 1
+        keep = epoch % every == 0 or epoch == int(tc["epochs"])
+        if keep and val_windows is not None and val_windows.numel():
             entry["val_loss"] = validation_loss(model, data, val_windows, window, r, tc["loss"],
                                                 int(pcfg["eval"]["batch_size"]), autocast)
         history.append(entry)
@@ -159,8 +163,8 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
             for k in ("train_loss", "val_loss"):
                 if k in entry:
                     writer.add_scalar(f"epoch/{k}", entry[k], step)
-        epoch += 1
-        save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history)
+        if keep:  # small data sets make short epochs: checkpoint every `checkpoint_every` epochs
+            save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history)
     if bar is not None:
         bar.close()
     if writer is not None:
