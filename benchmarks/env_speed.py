@@ -36,10 +36,19 @@ def bench(task, robot, n, device, steps, warmup, overrides):
         env.step(a.uniform_(-1, 1))
     sync()
     dt = time.perf_counter() - t0
+    # the physics alone (the captured decimation steps), to split physics from obs/reward/reset cost
+    import warp as wp
+    with wp.ScopedDevice(env.wp_device):
+        t1 = time.perf_counter()
+        for _ in range(steps):
+            wp.capture_launch(env.graph) if env.graph is not None else env._physics()
+        wp.synchronize()
+        dt_phys = time.perf_counter() - t1
     sizes = observation_sizes(env)
     eps = steps * n / dt
     return {"task": task, "robot": robot, "num_envs": n, "env_steps_s": eps,
             "physics_steps_s": eps * env.decimation, "ms_per_step": 1e3 * dt / steps,
+            "physics_share": dt_phys / dt,
             "obs": f"{sizes['policy']}/{sizes['cloud']}/{sizes['critic']}"}
 
 
@@ -55,13 +64,13 @@ def main():
     args = p.parse_args()
     setup_torch(args.device)
     print(f"{'task':<20} {'robot':<8} {'num_envs':>8} {'env-steps/s':>12} {'phys-steps/s':>13} "
-          f"{'ms/step':>8}  obs policy/cloud/critic", flush=True)
+          f"{'ms/step':>8} {'physics%':>8}  obs policy/cloud/critic", flush=True)
     for task in args.tasks.split(","):
         for robot in args.robots.split(","):
             for n in (int(x) for x in args.num_envs.split(",")):
                 r = bench(task, robot, n, args.device, args.steps, args.warmup, args.overrides)
                 print(f"{r['task']:<20} {r['robot']:<8} {r['num_envs']:>8} {r['env_steps_s']:>12.0f} "
-                      f"{r['physics_steps_s']:>13.0f} {r['ms_per_step']:>8.2f}  {r['obs']}", flush=True)
+                      f"{r['physics_steps_s']:>13.0f} {r['ms_per_step']:>8.2f} {100 * r['physics_share']:>7.0f}%  {r['obs']}", flush=True)
 
 
 if __name__ == "__main__":

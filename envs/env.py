@@ -132,11 +132,19 @@ class TrackEnv(VecEnv):
             mjw.step(self.m, self.d)  # compile kernels outside the capture
             mjw.fwd_kinematics(self.m, self.d)
             mjw.reset_data(self.m, self.d, reset=self._reset_mask)
-            self.graph = self.reset_graph = None
+            # reset_data re-defines its kernels on every call (~20 ms of Python on CPU): capture it
+            # (its mask array is fixed) and the kinematics, like the physics, into warp graphs
+            self.graph = self.reset_graph = self.kin_graph = None
             if bool(sim.get("capture", True)):
                 with wp.ScopedCapture() as cap:
                     self._physics()
                 self.graph = cap.graph
+                with wp.ScopedCapture() as cap:
+                    mjw.reset_data(self.m, self.d, reset=self._reset_mask)
+                self.reset_graph = cap.graph
+                with wp.ScopedCapture() as cap:
+                    mjw.fwd_kinematics(self.m, self.d)
+                self.kin_graph = cap.graph
         t = wp.to_torch
         d = self.d
         self.qpos, self.qvel, self.ctrl = t(d.qpos), t(d.qvel), t(d.ctrl)
@@ -146,6 +154,13 @@ class TrackEnv(VecEnv):
         self._nefc, self._nacon = t(d.nefc), t(d.nacon)
         self._con_world = t(d.contact.worldid)
         self._reset_mask_t = t(self._reset_mask)
+
+    def _launch(self, graph, fallback) -> None:
+        with wp.ScopedDevice(self.wp_device):
+            if graph is not None:
+                wp.capture_launch(graph)
+            else:
+                fallback()
 
     def _physics(self) -> None:
         for _ in range(self.decimation):
@@ -257,8 +272,7 @@ class TrackEnv(VecEnv):
             return
         self._reset_mask_t.zero_()
         self._reset_mask_t[ids] = True
-        with wp.ScopedDevice(self.wp_device):
-            mjw.reset_data(self.m, self.d, reset=self._reset_mask)  # only the masked worlds
+        self._launch(self.reset_graph, lambda: mjw.reset_data(self.m, self.d, reset=self._reset_mask))
         q = self.home_qpos.repeat(len(ids), 1)
         noise = self.dr["arm_noise"] * (2 * torch.rand(len(ids), self.n_arm_joints, generator=self.gen,
                                                         device=self.device) - 1)
@@ -272,8 +286,8 @@ class TrackEnv(VecEnv):
         self.prev_action[ids] = 0.0
         self.episode_length_buf[ids] = 0
         self.task.reset(self, ids)
-        with wp.ScopedDevice(self.wp_device):
-            mjw.fwd_kinematics(self.m, self.d)  # a function of qpos only: other worlds unchanged
+        # kinematics is a function of qpos only: other worlds' state is unchanged
+        self._launch(self.kin_graph, lambda: mjw.fwd_kinematics(self.m, self.d))
         self._update_keypoints()
         self.task.after_reset(self, ids)
         if hasattr(self, "rewards"):
@@ -290,11 +304,7 @@ class TrackEnv(VecEnv):
         ctrl = self.robot.action_to_ctrl(a, self.arm_target, dt=self.control_dt)
         self.arm_target = ctrl[:, : self.n_arm]
         self.ctrl[:, self.act_ids] = ctrl
-        with wp.ScopedDevice(self.wp_device):
-            if self.graph is not None:
-                wp.capture_launch(self.graph)
-            else:
-                self._physics()
+        self._launch(self.graph, self._physics)
         self.prev_action = a
         self.episode_length_buf += 1
         bad = self._bad_worlds()
