@@ -11,8 +11,10 @@ rsl-rl concatenates each group into one flat [N, D] tensor, so there are three k
     Dp = 2 n_q + num_actions + 7 + 22.
 ``cloud`` [N, O*P*3] — O object clouds of P points (``trackrl.objects.surface_points``, the same
     points stage 1 uses) moved by the current object poses, world (table) frame, flattened object-
-    major (object, point, xyz). O = the task's object slots (grasp 1, clutter 3 with the target first,
-    throw 1, cabinet 1: points on the drawer handle and front panel).
+    major (object, point, xyz). O = the task's object slots (grasp 1, clutter 3, throw 1, cabinet 1:
+    points on the drawer handle and front panel). Clutter shows its slots in a per-episode random
+    order (``env.task.cloud_order``): the target is the object the goal label names, not "the first".
+    (``env.object_clouds``, for the predictor and rewards, stays in slot order: target first.)
 ``critic`` [N, Dc] — privileged state for the asymmetric critic:
     per object slot: position (3), quaternion (4), linear velocity (3), angular velocity (3)   13 O
     fingertip-to-target distances (5, human slot order; target = object COM / handle)          5
@@ -43,7 +45,8 @@ def policy_obs(env) -> torch.Tensor:
 
 
 def cloud_obs(env) -> torch.Tensor:
-    return env.object_clouds.reshape(env.num_envs, -1)
+    order = env.task.cloud_order[:, :, None, None].expand_as(env.object_clouds)
+    return torch.gather(env.object_clouds, 1, order).reshape(env.num_envs, -1)
 
 
 def critic_obs(env) -> torch.Tensor:

@@ -107,3 +107,13 @@ def test_object_without_mesh(monkeypatch):
     monkeypatch.setattr(scene, "load_mesh", no_mesh)
     with pytest.raises(ConfigError, match="has no usable mesh"):
         scene.object_assets(["061_foam_brick"])
+
+
+def test_clutter_cloud_order_is_a_permutation_of_the_slots():
+    env = get_env("grasp_lift_clutter")
+    env.reset_all()
+    cloud = env.get_observations()["cloud"].reshape(N, 3, 100, 3)
+    for w in range(N):
+        order = env.task.cloud_order[w]
+        assert sorted(order.tolist()) == [0, 1, 2]
+        assert torch.equal(cloud[w], env.object_clouds[w, order])

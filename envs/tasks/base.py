@@ -15,7 +15,9 @@ State every task exposes for observations, rewards and logging (shapes with O ob
 ``object_pos/quat/linvel/angvel`` [N, O, 3/4/3/3] (slot 0 = target; positions are COMs),
 ``target_pos`` [N, 3], ``target_init_pos`` [N, 3], ``goal_pos`` [N, 3], ``goal_dist`` [N],
 ``lifted`` [N] bool, ``near_goal`` [N] bool, ``fingertip_dist`` [N, 5], ``drawer_state`` [N, 2],
-``drawer_opening`` [N], ``hold`` [N] (consecutive near-goal steps), ``cloud_local`` [N, O, P, 3].
+``drawer_opening`` [N], ``hold`` [N] (consecutive near-goal steps), ``cloud_local`` [N, O, P, 3],
+``cloud_order`` [N, O] (the slot shown at each position of the policy's ``cloud`` group: a random
+permutation per episode when O > 1, so the policy must find the target by its label and shape).
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ class Task:
         self.success = torch.zeros_like(self.lifted)
         self.failure = torch.zeros(n, dtype=torch.long, device=dev)
         self.hold = torch.zeros(n, dtype=torch.long, device=dev)
+        self.cloud_order = torch.arange(o, device=dev).repeat(n, 1)
         self.hold_steps = max(1, int(round(float(self.cfg.get("hold_seconds", 0.0)) / env.control_dt)))
 
     def reset(self, env, ids: torch.Tensor) -> None:
@@ -132,6 +135,7 @@ class ObjectTask(Task):
         choice = self.sample_choice(env, n)
         self.choice[ids] = choice
         self.cloud_local[ids] = self.points[choice]
+        self.cloud_order[ids] = torch.rand(n, self.num_objects, generator=env.gen, device=env.device).argsort(1)
         env.write_object_variants(ids, self.geom_ids, self.body_ids.tolist(), self.variants, choice,
                                   self.base_friction)
         xy = self.sample_xy(env, n)
