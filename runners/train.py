@@ -175,7 +175,10 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
                            check_actions=bool(c["agent"].get("check_for_nan", True)))
 
     agent = c["agent"]
+    if c["reward"].get("algorithm"):  # a baseline preset brings its PPO subclass (conf/reward/amp.yaml, dapg.yaml)
+        agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
     runner = TrackrlRunner(ienv, train_cfg_from(agent, env.num_envs), log_dir=str(run_dir), device=device)
+    upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
     runner.logger.sources.append(ienv.perf)
     start, resumed_from = 0, None
     if c.get("resume", False):
