@@ -1,0 +1,263 @@
+"""AMP-style adversarial distribution matching (the paper's "Adversarial Distribution Matching" baseline).
+
+A discriminator D tells windows of *human* fingertip motion (stage-1 ``human_motion.mcap``,
+``motion.npz`` ``fingertips``) from windows of the robot's mapped fingertips (``env.keypoints``) in
+policy rollouts; the policy gets a style reward for fooling it, added to the task reward
+(``reward=amp``: sparse task terms; ``reward=amp_dense``: dense terms, the supplement's AMP-dense row).
+
+LSGAN form (Peng et al. 2021, FACTS §3)::
+
+    L_D   = E_human[(D(x) - 1)^2] + E_policy[(D(x) + 1)^2] + gp * E_human[||dD/dx||^2]
+    r_sty = max(0, 1 - 1/4 (D(x) - 1)^2)           (D = 1 -> 1, D = -1 -> 0)
+
+D is an MLP [1024, 512] ReLU with Adam + L2 weight decay 1e-4 (its own optimiser), gp = 10.
+
+Samples. A sample is a window of ``window`` consecutive control steps of the rewarded fingertips
+(``env.keypoint_rewarded``: the Allegro's synthesised ring slot is not a real fingertip, it would
+give D a free tell), made *relative*: minus the fingertip centroid of the window's first frame, so D
+sees the hand's motion and shape, not where on the table it happens (human and robot scenes place
+objects differently). Features are in decimetres (``feature_scale`` 10) to keep them O(1).
+Human windows never cross a sequence boundary; a window that would start before a sequence starts
+repeats the first frame, exactly as a robot window does right after a reset (each world's window is
+filled with its reset keypoints), so episode starts look alike on both sides.
+
+Plumbing (rsl-rl's PPO is not copied):
+
+* :class:`AdversarialReward` — a reward-manager term (``{func: runners.amp:AdversarialReward}``).
+  It owns D, keeps each world's window (reset per world via ``reset(env_ids)``), returns r_sty each
+  step and records the policy samples of the rollout.
+* :class:`AMPPPO` — ``CappedLrPPO`` whose ``update()`` runs rsl-rl's PPO update, then trains D once
+  per iteration on the rollout's samples plus a FIFO replay buffer of older policy samples (AMP's
+  replay), against fresh human windows; D's state is saved in the checkpoints. ``reward=amp`` selects
+  it through ``reward.algorithm`` (merged over ``agent.algorithm`` by ``runners/train.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from runners.ppo import CappedLrPPO
+from trackrl.errors import ConfigError, DataError
+
+
+def style_reward(d: torch.Tensor) -> torch.Tensor:
+    """LSGAN style reward max(0, 1 - (D - 1)^2 / 4)."""
+    return (1.0 - 0.25 * (d - 1.0).square()).clamp(min=0.0)
+
+
+def discriminator_loss(disc: nn.Module, human: torch.Tensor, policy: torch.Tensor,
+                       gp_weight: float) -> tuple[torch.Tensor, dict]:
+    """LSGAN loss (targets +1 human, -1 policy) + gradient penalty on the human samples."""
+    human = human.detach().clone().requires_grad_(True)
+    d_h, d_p = disc(human).squeeze(-1), disc(policy.detach()).squeeze(-1)
+    ls = (d_h - 1.0).square().mean() + (d_p + 1.0).square().mean()
+    grad = torch.autograd.grad(d_h.sum(), human, create_graph=True)[0]
+    gp = grad.square().sum(-1).mean()
+    loss = ls + gp_weight * gp
+    return loss, {"amp_disc": float(ls), "amp_gp": float(gp), "amp_d_human": float(d_h.mean()),
+                  "amp_d_policy": float(d_p.mean())}
+
+
+def make_discriminator(in_dim: int, hidden=(1024, 512)) -> nn.Sequential:
+    layers, width = [], in_dim
+    for h in hidden:
+        layers += [nn.Linear(width, int(h)), nn.ReLU()]
+        width = int(h)
+    layers.append(nn.Linear(width, 1))
+    return nn.Sequential(*layers)
+
+
+def relative_windows(windows: torch.Tensor, scale: float) -> torch.Tensor:
+    """[B, W, K, 3] -> [B, W*K*3] features relative to the first frame's fingertip centroid."""
+    origin = windows[:, :1].mean(dim=2, keepdim=True)                  # [B, 1, 1, 3]
+    return ((windows - origin) * scale).flatten(1)
+
+
+class HumanWindows:
+    """Uniform sampler of human fingertip windows from ``motion.npz`` (train split)."""
+
+    def __init__(self, fingertips: np.ndarray, seq_start: np.ndarray, window: int, slots: torch.Tensor,
+                 device, where: str, split: np.ndarray | None = None) -> None:
+        lengths = np.diff(seq_start)
+        keep = lengths >= window
+        if split is not None:
+            keep &= split == 0
+        if not keep.any():
+            raise ConfigError(f"{where}.window={window}: longer than every (train) human sequence "
+                              f"(longest {int(lengths.max()) if len(lengths) else 0} steps); use a shorter "
+                              f"window")
+        starts, ends = seq_start[:-1][keep], seq_start[1:][keep]
+        # one window ending at every frame t of a kept sequence [s, e): frames t-W+1..t, clamped at s
+        first = np.concatenate([np.full(e - s, s) for s, e in zip(starts, ends)])
+        begin = np.concatenate([np.arange(s - (window - 1), e - (window - 1)) for s, e in zip(starts, ends)])
+        self.first = torch.as_tensor(first, device=device)
+        self.begin = torch.as_tensor(begin, device=device)
+        self.tips = torch.as_tensor(fingertips, dtype=torch.float32, device=device)[:, slots]
+        self.offsets = torch.arange(window, device=device)
+        self.num_windows = len(begin)
+
+    def sample(self, n: int, gen: torch.Generator | None = None) -> torch.Tensor:
+        pick = torch.randint(0, self.num_windows, (n,), generator=gen, device=self.begin.device)
+        idx = torch.maximum(self.begin[pick, None] + self.offsets, self.first[pick, None])
+        return self.tips[idx]                                            # [n, W, K, 3]
+
+
+def load_human_fingertips(human_motion) -> dict:
+    """``motion.npz`` of the stage-1 artifact named by ``human_motion`` (its config or an Artifact)."""
+    from trackrl.artifacts import Artifact
+    from data_pipeline import human_motion_artifact, schema
+
+    if isinstance(human_motion, (str,)):
+        art = Artifact(human_motion, stage=schema.STAGE, schema_version=schema.SCHEMA_VERSION)
+    elif isinstance(human_motion, Artifact):
+        art = human_motion
+    else:
+        art = human_motion_artifact(dict(human_motion))
+    return art, art.arrays(schema.MOTION_ATTACHMENT)
+
+
+class AdversarialReward:
+    """Reward term: r_sty of each world's current fingertip window (see module docstring).
+
+    params: ``human_motion`` (stage-1 config {source, preprocess, artifacts_dir} or an artifact path),
+    ``window``, ``hidden``, ``lr``, ``weight_decay``, ``gp``, ``feature_scale``, ``replay_size``,
+    ``batch_size``, ``epochs``, ``seed``.
+    """
+
+    def __init__(self, env, human_motion=None, window: int = 4, hidden=(1024, 512), lr: float = 1e-4,
+                 weight_decay: float = 1e-4, gp: float = 10.0, feature_scale: float = 10.0,
+                 replay_size: int = 100_000, batch_size: int = 4096, epochs: int = 1, seed: int = 0,
+                 motion: dict | None = None) -> None:
+        where = "reward.terms.amp.params"
+        if int(window) < 2:
+            raise ConfigError(f"{where}.window={window}: need at least 2 steps (motion, not poses)")
+        self.env, self.device = env, torch.device(env.device)
+        self.window, self.scale, self.gp = int(window), float(feature_scale), float(gp)
+        self.batch_size, self.epochs = int(batch_size), int(epochs)
+        self.slots = torch.as_tensor(env.keypoint_rewarded, dtype=torch.bool, device=self.device)
+        self.upstream = {}
+        if motion is None:
+            if human_motion is None:
+                raise ConfigError(f"{where}.human_motion: no stage-1 config or artifact path given")
+            art, motion = load_human_fingertips(human_motion)
+            self.upstream = {"human_motion": art.digest}
+        self.gen = torch.Generator(device=self.device)
+        self.gen.manual_seed(int(seed))
+        self.human = HumanWindows(motion["fingertips"], motion["seq_start"], self.window, self.slots,
+                                  self.device, where, motion.get("seq_split"))
+        k = int(self.slots.sum())
+        with torch.random.fork_rng(devices=[]):  # D's init from `seed`, the global RNG untouched
+            torch.manual_seed(int(seed))
+            self.disc = make_discriminator(self.window * k * 3, hidden).to(self.device)
+        self.optimizer = torch.optim.Adam(self.disc.parameters(), lr=float(lr), weight_decay=float(weight_decay))
+        self.replay = torch.zeros(int(replay_size), self.window * k * 3, device=self.device)
+        self.replay_count = 0
+        self.buf = env.keypoints[:, None].repeat(1, self.window, 1, 1)[:, :, self.slots].clone()
+        self.rollout: list[torch.Tensor] = []
+        self.log: dict[str, torch.Tensor] = {}
+
+    # ---------------------------------------------------------------- per step
+    def reset(self, env_ids: torch.Tensor) -> None:
+        """Fill the windows of reset worlds with their reset keypoints."""
+        env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
+        if env_ids.numel():
+            self.buf[env_ids] = self.env.keypoints[env_ids][:, None, self.slots]
+
+    def features(self, windows: torch.Tensor) -> torch.Tensor:
+        return relative_windows(windows, self.scale)
+
+    @torch.no_grad()
+    def __call__(self, env) -> torch.Tensor:
+        tips = torch.nan_to_num(env.keypoints[:, self.slots], 0.0, 0.0, 0.0)
+        self.buf = torch.cat([self.buf[:, 1:], tips[:, None]], dim=1)
+        x = self.features(self.buf)
+        self.rollout.append(x.clone())
+        d = self.disc(x).squeeze(-1)
+        r = style_reward(d)
+        self.log = {"/amp/d_policy": d.mean(), "/amp/r_style": r.mean()}
+        return r
+
+    # ------------------------------------------------------------ D update
+    def _push_replay(self, x: torch.Tensor) -> None:
+        n, cap = x.shape[0], self.replay.shape[0]
+        if n >= cap:
+            self.replay.copy_(x[-cap:])
+        else:
+            idx = (torch.arange(n, device=self.device) + self.replay_count) % cap
+            self.replay[idx] = x
+        self.replay_count += n
+
+    def update(self) -> dict[str, float]:
+        """Train D once on this rollout's policy samples (+ replay) vs human windows."""
+        if not self.rollout:
+            return {}
+        with torch.inference_mode(False), torch.enable_grad():
+            fresh = torch.cat(self.rollout).clone()      # inference tensors -> normal tensors
+            self.rollout = []
+            stats: dict[str, float] = {}
+            n = fresh.shape[0]
+            batches = max(1, n // self.batch_size)
+            for _ in range(self.epochs):
+                perm = torch.randperm(n, generator=self.gen, device=self.device)
+                for b in range(batches):
+                    policy = fresh[perm[b * self.batch_size:(b + 1) * self.batch_size]]
+                    stored = min(self.replay_count, self.replay.shape[0])
+                    if stored:  # half fresh, half replayed older samples
+                        old = self.replay[torch.randint(0, stored, (policy.shape[0],), generator=self.gen,
+                                                        device=self.device)]
+                        policy = torch.cat([policy, old])
+                    human = self.features(self.human.sample(policy.shape[0], self.gen))
+                    loss, stats = discriminator_loss(self.disc, human, policy, self.gp)
+                    self.optimizer.zero_grad()
+                    loss.backward()
+                    self.optimizer.step()
+            self._push_replay(fresh)
+        return stats
+
+    def state_dict(self) -> dict:
+        return {"disc": self.disc.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.disc.load_state_dict(state["disc"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+def adversarial_terms(env) -> list[AdversarialReward]:
+    return [t for t, _ in getattr(getattr(env, "rewards", None), "terms", []) if isinstance(t, AdversarialReward)]
+
+
+class AMPPPO(CappedLrPPO):
+    """PPO (rsl-rl, with the lr cap) + one discriminator update per iteration (see module docstring)."""
+
+    terms: list[AdversarialReward]
+
+    @staticmethod
+    def construct_algorithm(obs, env, cfg, device):
+        alg = CappedLrPPO.construct_algorithm(obs, env, cfg, device)
+        alg.terms = adversarial_terms(env)
+        if not alg.terms:
+            raise ConfigError(f"agent.algorithm.class_name={cfg['algorithm'].get('class_name')}: the reward has no "
+                              f"runners.amp:AdversarialReward term (use reward=amp or reward=amp_dense)")
+        alg.upstream = {}
+        for t in alg.terms:
+            alg.upstream.update(t.upstream)
+        return alg
+
+    def update(self) -> dict[str, float]:
+        losses = super().update()
+        for i, term in enumerate(self.terms):
+            for k, v in term.update().items():
+                losses[k if i == 0 else f"{k}_{i}"] = v
+        return losses
+
+    def save(self) -> dict:
+        out = super().save()
+        out["amp_state_dicts"] = [t.state_dict() for t in self.terms]
+        return out
+
+    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        for t, s in zip(self.terms, loaded_dict.get("amp_state_dicts", [])):
+            t.load_state_dict(s)
+        return super().load(loaded_dict, load_cfg, strict)
