@@ -1,0 +1,12 @@
+"""Stage 3: PPO (rsl-rl 5.5.1) with the paper's tracking reward.
+
+Public API::
+
+    from runners.train import train, RunResult       # train(cfg, run_dir) -> RunResult (python -m trackrl.run)
+    runners.tracking:TrackingReward                   # reward term r_track (conf/reward/ours.yaml)
+    runners.models:PointNetMLPModel                   # rsl-rl model: PointNet(cloud) + MLP (conf/agent/ppo.yaml)
+    runners.ppo:CappedLrPPO                           # rsl-rl PPO with the per-robot max learning rate
+    runners.runner: TrackrlRunner, InstrumentedEnv    # OnPolicyRunner + curves/resume; env timing wrapper
+    runners.run_artifact                              # run.mcap schema (stage "run", version 1)
+    runners.export: export_actor_onnx, run_onnx       # the actor as ONNX
+"""
