@@ -24,9 +24,13 @@ $(STAMP): pyproject.toml
 test: install
 	$(BIN)/python -m pytest -q tests
 
-# The main job on the embedded default (synthetic DexYCB-layout data, no download needed).
+# The main job on the embedded default (synthetic DexYCB-layout data, no download needed):
+# stage 1 -> stage 2 (tiny predictor) -> a short PPO run (reward=ours, grasp_lift, allegro).
+# Each stage is a cache hit when its artifact already exists.
 demo: install
-	$(BIN)/python -m trackrl.demo
+	$(BIN)/python -m data_pipeline
+	$(BIN)/python -m trackrl.predictor.train predictor=tiny
+	$(BIN)/python -m trackrl.run scale=demo
 
 # Stage 1 alone: human motion from the configured source (default: synthetic).
 data: install
@@ -38,3 +42,7 @@ predictor: install
 
 clean-outputs:
 	rm -rf outputs multirun
+
+# Rendered pictures of the robots in their home pose (docs/robots/*.png; needs libosmesa6 on a headless box).
+pictures: install
+	$(BIN)/python -m envs.robots.render
