@@ -44,6 +44,9 @@ def test_shapes_meta_and_padding_objects():
     c3 = clouds.clone()
     c3[:, :, 0] += 0.5
     assert (m(kp, c3, mask, label) - out).abs().max() > 1e-3
+    # the order of the object slots carries no meaning (tokens of one step all see each other)
+    perm = torch.tensor([2, 0, 1])
+    assert torch.allclose(m(kp, clouds[:, :, perm], mask[:, :, perm], label), out, atol=1e-5)
 
 
 @pytest.mark.parametrize("position", ["relative", "timestep"])

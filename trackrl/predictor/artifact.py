@@ -2,7 +2,7 @@
 load it.
 
 SCHEMA. File ``<artifacts_dir>/predictor/<key>/predictor.mcap`` with key =
-``cache_key(predictor config group, human_motion digest, SCHEMA_VERSION)``:
+``cache_key(predictor config group, human_motion digest, SCHEMA_VERSION, MODEL_REVISION)``:
 
 * metadata ``trackrl``: stage="predictor", config = the resolved ``predictor`` group (+ ``fps``),
   upstream = {"human_motion": sha256 of human_motion.mcap}.
@@ -32,12 +32,15 @@ from trackrl.predictor.model import ModelConfig, Predictor
 
 STAGE = "predictor"
 SCHEMA_VERSION = 1
+# bumped whenever the network computes a different function for the same config: part of the key,
+# so artifacts trained by older code are not mistaken for current ones
+MODEL_REVISION = 2
 PLOT_NAME = "predictor_eval.png"
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
 def stage_key(predictor_cfg: dict, motion_digest: str) -> str:
-    return cache_key(predictor_cfg, motion_digest, SCHEMA_VERSION)
+    return cache_key(predictor_cfg, motion_digest, SCHEMA_VERSION, MODEL_REVISION)
 
 
 def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_dir: Path | None = None,

@@ -61,8 +61,7 @@ class IncrementalPredictor:
         # static pieces of the attention mask: step distance of every ring slot, per head-slot
         self._slots = torch.arange(self.L, device=dev)
         tri = torch.arange(self.T, device=dev)
-        self._causal = tri[None, :] <= tri[:, None]              # [Tq, Tk] within the current step
-        self._self = tri[None, :] == tri[:, None]
+        self._self = tri[None, :] == tri[:, None]                # [Tq, Tk]
 
     @property
     def meta(self) -> dict:
@@ -126,9 +125,8 @@ class IncrementalPredictor:
         L, T = self.L, self.T
         delta = (s - self._slots) % L                                          # [L]
         cur = (delta == 0)[None, :, None]                                      # [1, L, 1]
-        within = torch.where(cur, self._causal[:, None, :], True)             # [Tq, L, Tk]
-        allowed = self.valid[:, None] & within[None]                           # [N, Tq, L, Tk]
-        allowed = allowed | (cur & self._self[:, None, :])[None]
+        allowed = self.valid[:, None].expand(-1, T, -1, -1)                    # [N, Tq, L, Tk]
+        allowed = allowed | (cur & self._self[:, None, :])[None]               # a token sees itself
         bias = self.model.step_bias(delta).to(self.dtype)                      # [h, L]
         bias = bias[:, None, :, None].expand(-1, T, L, T)                      # [h, Tq, L, Tk]
         mask = torch.where(allowed[:, None], bias[None], float("-inf"))

@@ -8,9 +8,9 @@ Each token also gets a type embedding (object / keypoints) and the goal-label em
 is folded into every token, so it can never fall out of the attention band). The output read from
 the keypoint token of step t is the 5 fingertips at t+1.
 
-Attention is *banded causal*: a token of step t attends to the tokens of steps t-L+1 .. t (L =
-``context``), within step t only to tokens at or before its own slot, and never to padded objects
-or to steps before the world's first step. Positions enter as a learned per-head bias on the step
+Attention is *banded causal* over steps: a token of step t attends to the tokens of steps
+t-L+1 .. t (L = ``context``; all tokens of step t see each other, so the output does not depend on
+the order of the object slots), never to padded objects or to steps before the world's first step. Positions enter as a learned per-head bias on the step
 distance t - t' (``position: relative``) or, like the authors' code, as a learned embedding of the
 absolute step index within the sequence (``position: timestep``, clamped at ``max_timestep``).
 Either way a token's keys/values never change once computed, so a world's stream can be decoded one
@@ -277,13 +277,13 @@ class Predictor(nn.Module):
         return self.decode(kp, out)
 
     def attention_mask(self, w: int, key_valid: torch.Tensor) -> torch.Tensor:
-        """Float mask [B, heads|1, S, S] (S = w * T): band of L steps, causal within a step, padded
-        keys removed (a token always sees itself, so no row is empty), plus the step bias."""
+        """Float mask [B, heads|1, S, S] (S = w * T): band of L steps (all tokens of the same step
+        see each other), padded keys removed (a token always sees itself, so no row is empty),
+        plus the step bias."""
         t_tok, dev = self.cfg.tokens_per_step, key_valid.device
         step = torch.arange(w, device=dev).repeat_interleave(t_tok)
-        slot = torch.arange(t_tok, device=dev).repeat(w)
         delta = step[:, None] - step[None, :]
-        allowed = (delta >= 0) & (delta < self.cfg.context) & ((delta > 0) | (slot[None, :] <= slot[:, None]))
+        allowed = (delta >= 0) & (delta < self.cfg.context)
         eye = torch.eye(w * t_tok, dtype=torch.bool, device=dev)
         allowed = allowed & (key_valid[:, None, :] | eye)                      # [B, S, S]
         bias = self.step_bias(delta.clamp(0, self.cfg.context - 1))           # [h, S, S]
