@@ -7,11 +7,29 @@ import torch
 
 from envs.env import make_env
 from envs.observations import observation_sizes
-from envs.robots import known_robots
+from envs.robots import known_robots, load_robot
+from envs.robots.registry import robot_config
 from envs.tasks.registry import known_tasks
+from trackrl.errors import ConfigError
 
 torch.set_num_threads(1)
 N = 4
+
+
+def default_robots():
+    """Registered robots that load from their yaml alone (``custom`` needs a user's MJCF path)."""
+    out = []
+    for name in known_robots():
+        try:
+            load_robot(robot_config(name))
+        except ConfigError:
+            continue
+        out.append(name)
+    return out
+
+
+ROBOTS = default_robots()
+assert "allegro" in ROBOTS, ROBOTS
 _ENVS = {}
 
 
@@ -22,7 +40,7 @@ def get_env(task, robot, extra=()):
     return _ENVS[key]
 
 
-@pytest.mark.parametrize("robot", known_robots())
+@pytest.mark.parametrize("robot", ROBOTS)
 @pytest.mark.parametrize("task", known_tasks())
 def test_task_builds_resets_and_runs(task, robot):
     env = get_env(task, robot)
@@ -46,7 +64,7 @@ def test_task_builds_resets_and_runs(task, robot):
 
 
 def test_reset_by_mask_touches_only_those_worlds():
-    env = get_env("grasp_lift", known_robots()[0])
+    env = get_env("grasp_lift", ROBOTS[0])
     for _ in range(3):
         env.step(torch.zeros(N, env.num_actions))
     before = env.qpos.clone(), env.qvel.clone(), env.ctrl.clone(), env.episode_length_buf.clone()
@@ -62,7 +80,7 @@ def test_reset_by_mask_touches_only_those_worlds():
 
 
 def test_nan_in_one_world_resets_only_it():
-    robot = known_robots()[0]
+    robot = ROBOTS[0]
     a = get_env("grasp_lift", robot, ("seed=7",))
     b = get_env("grasp_lift", robot, ("seed=7", "+tag=b"))
     assert torch.equal(a.qpos, b.qpos)

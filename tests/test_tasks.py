@@ -6,7 +6,6 @@ import torch
 import warp as wp
 
 from envs.env import make_env
-from envs.robots import known_robots
 from envs.tasks.registry import known_tasks
 from trackrl.errors import ConfigError
 
@@ -17,7 +16,7 @@ _ENVS = {}
 
 def get_env(task):
     if task not in _ENVS:
-        _ENVS[task] = make_env([f"task={task}", f"robot={known_robots()[0]}", f"num_envs={N}"])
+        _ENVS[task] = make_env([f"task={task}", "robot=allegro", f"num_envs={N}"])
     return _ENVS[task]
 
 
