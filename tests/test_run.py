@@ -52,7 +52,7 @@ def test_presets_compose():
     assert env_reward["task_terms"]["goal_progress"]["weight"] == 0.5 * task["task_terms"]["goal_progress"]["weight"]
     assert env_reward["terms"]["track"]["weight"] == ours["terms"]["track"]["weight"]
     demo = to_dict(compose("run", ["scale=demo"]))
-    assert demo["predictor"]["model"]["layers"] == 2 and demo["num_envs"] == 8
+    assert demo["predictor"]["model"]["layers"] == 2 and demo["num_envs"] == 16
     assert to_dict(compose("run", ["robot=allegro"]))["agent"]["algorithm"]["max_learning_rate"] == 5e-3
 
 
