@@ -56,8 +56,8 @@ def discriminator_loss(disc: nn.Module, human: torch.Tensor, policy: torch.Tenso
     grad = torch.autograd.grad(d_h.sum(), human, create_graph=True)[0]
     gp = grad.square().sum(-1).mean()
     loss = ls + gp_weight * gp
-    return loss, {"amp_disc": float(ls), "amp_gp": float(gp), "amp_d_human": float(d_h.mean()),
-                  "amp_d_policy": float(d_p.mean())}
+    stats = {"amp_disc": ls, "amp_gp": gp, "amp_d_human": d_h.mean(), "amp_d_policy": d_p.mean()}
+    return loss, {k: float(v.detach()) for k, v in stats.items()}
 
 
 def make_discriminator(in_dim: int, hidden=(1024, 512)) -> nn.Sequential:

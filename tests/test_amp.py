@@ -1,0 +1,130 @@
+"""AMP baseline (runners/amp.py): LSGAN loss/reward on hand-made batches, windows, and a 2-iteration run."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from runners.amp import (AdversarialReward, HumanWindows, discriminator_loss, make_discriminator,
+                         relative_windows, style_reward)
+from trackrl.errors import ConfigError
+
+torch.set_num_threads(1)
+
+
+def test_style_reward_values():
+    d = torch.tensor([1.0, -1.0, 0.0, 3.0, -5.0])
+    assert torch.allclose(style_reward(d), torch.tensor([1.0, 0.0, 0.75, 0.0, 0.0]))
+
+
+def test_constant_discriminator_has_zero_gradient_penalty_and_lsgan_value():
+    disc = make_discriminator(6, (8,))
+    with torch.no_grad():
+        disc[-1].weight.zero_()
+        disc[-1].bias.fill_(1.0)             # D == 1 everywhere
+    loss, stats = discriminator_loss(disc, torch.randn(16, 6), torch.randn(16, 6), gp_weight=10.0)
+    assert stats["amp_gp"] == 0.0
+    assert stats["amp_disc"] == pytest.approx(4.0)   # (1-1)^2 + (1+1)^2
+    assert float(loss) == pytest.approx(4.0)
+
+
+def test_discriminator_separates_moving_from_static_windows():
+    torch.manual_seed(0)
+    w, k = 4, 2
+    t = torch.arange(w, dtype=torch.float32)[None, :, None, None]
+    human = (0.02 * t * torch.ones(64, w, k, 3)) + 0.1 * torch.randn(64, 1, 1, 3)   # moving, anywhere
+    policy = torch.ones(64, w, k, 3) * 0.1 * torch.randn(64, 1, 1, 3)                # static, anywhere
+    xh, xp = relative_windows(human, 10.0), relative_windows(policy, 10.0)
+    disc = make_discriminator(w * k * 3, (32, 32))
+    opt = torch.optim.Adam(disc.parameters(), lr=1e-3)
+    for _ in range(200):
+        loss, stats = discriminator_loss(disc, xh, xp, gp_weight=0.1)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        assert stats["amp_d_human"] > 0.5 and stats["amp_d_policy"] < -0.5
+        assert style_reward(disc(xh)).mean() > 0.8 and style_reward(disc(xp)).mean() < 0.2
+
+
+def test_relative_windows_ignore_placement():
+    win = torch.randn(3, 4, 5, 3)
+    assert torch.allclose(relative_windows(win, 10.0), relative_windows(win + torch.tensor([0.3, -0.2, 0.1]), 10.0),
+                          atol=1e-5)
+
+
+def _motion(lengths):
+    starts = np.concatenate([[0], np.cumsum(lengths)])
+    tips = np.zeros((starts[-1], 5, 3), np.float32)
+    for s, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+        tips[a:b] = s + 0.01 * np.arange(b - a)[:, None, None]   # sequence id + frame counter
+    return {"fingertips": tips, "seq_start": starts, "seq_split": np.zeros(len(lengths), np.int64)}
+
+
+def test_human_windows_stay_inside_sequences_and_pad_the_start():
+    m = _motion([6, 9, 3])
+    hw = HumanWindows(m["fingertips"], m["seq_start"], 4, torch.ones(5, dtype=torch.bool), "cpu", "t")
+    assert hw.num_windows == 6 + 9   # the 3-frame sequence is shorter than the window: skipped
+    win = hw.sample(500, torch.Generator().manual_seed(0))[..., 0, 0]   # [n, W]
+    assert torch.all(win.floor() == win[:, :1].floor())                  # one sequence per window
+    steps = torch.diff(win, dim=1)
+    assert torch.all((steps.abs() < 1e-6) | ((steps - 0.01).abs() < 1e-5))   # repeats only as padding
+    assert torch.all((steps[:, 1:] >= steps[:, :-1] - 1e-6))                 # padding only at the start
+    assert (steps[:, 0].abs() < 1e-6).any()
+
+
+def test_window_longer_than_every_sequence_is_a_config_error():
+    m = _motion([6, 9])
+    with pytest.raises(ConfigError, match="window=12: longer than every"):
+        HumanWindows(m["fingertips"], m["seq_start"], 12, torch.ones(5, dtype=torch.bool), "cpu", "reward.terms.amp.params")
+
+
+def test_term_keeps_and_resets_per_world_windows():
+    env = SimpleNamespace(keypoints=torch.zeros(2, 5, 3), keypoint_rewarded=torch.tensor([1, 1, 1, 0, 1], dtype=torch.bool),
+                          device="cpu", num_envs=2)
+    term = AdversarialReward(env, window=3, hidden=(16,), motion=_motion([10, 10]), batch_size=4)
+    for step in range(1, 4):
+        env.keypoints = torch.full((2, 5, 3), 0.1 * step)
+        r = term(env)
+        assert r.shape == (2,) and torch.all((r >= 0) & (r <= 1))
+    assert term.buf.shape == (2, 3, 4, 3)   # 4 rewarded slots
+    assert torch.allclose(term.buf[1, :, 0, 0], torch.tensor([0.1, 0.2, 0.3]))
+    env.keypoints = torch.full((2, 5, 3), 0.7)
+    term.reset(torch.tensor([0]))
+    assert torch.allclose(term.buf[0], torch.full((3, 4, 3), 0.7)) and torch.allclose(term.buf[1, :, 0, 0], torch.tensor([0.1, 0.2, 0.3]))
+    stats = term.update()                     # trains D on the 3 recorded steps x 2 worlds
+    assert {"amp_disc", "amp_gp", "amp_d_human", "amp_d_policy"} <= set(stats) and term.replay_count == 6
+    assert term.rollout == []
+
+
+@pytest.fixture(scope="module")
+def amp_run(human_motion_overrides, human_motion_artifact, tmp_path_factory):
+    from runners.train import train
+    from trackrl.stage import compose
+
+    cfg = compose("run", human_motion_overrides + ["scale=smoke", "reward=amp"])
+    return train(cfg, run_dir=tmp_path_factory.mktemp("amp_run"))
+
+
+def test_amp_run_trains_the_discriminator_each_iteration(amp_run, human_motion_artifact):
+    from trackrl.artifacts import Artifact
+
+    assert [set(r["loss"]) >= {"amp_disc", "amp_gp", "surrogate"} for r in amp_run.curves] == [True, True]
+    assert "Episode_Reward/amp" in amp_run.curves[-1]["log"]
+    art = Artifact(amp_run.artifact, stage="run", schema_version=1)
+    assert art.meta.upstream == {"human_motion": human_motion_artifact.digest}
+    assert art.meta.config["reward"]["method"] == "amp"
+    ckpt = torch.load(amp_run.run_dir / "model_1.pt", weights_only=False)
+    assert len(ckpt["amp_state_dicts"]) == 1 and "disc" in ckpt["amp_state_dicts"][0]
+
+
+def test_amp_dense_preset_uses_dense_terms():
+    from trackrl.stage import compose, to_dict
+
+    c = to_dict(compose("run", ["reward=amp_dense"]))
+    assert c["reward"]["method"] == "amp_dense" and c["reward"]["task_terms"] == c["task"]["dense_terms"]
+    assert c["reward"]["algorithm"]["class_name"] == "runners.amp:AMPPPO"
+    assert c["reward"]["terms"]["amp"]["params"]["gp"] == 10.0
