@@ -56,6 +56,13 @@ def test_presets_compose():
     assert to_dict(compose("run", ["robot=allegro"]))["agent"]["algorithm"]["max_learning_rate"] == 5e-3
 
 
+def test_stage_groups_match_predictor_train_so_cache_keys_match():
+    for extra in ([], ["predictor=tiny"], ["source.generator.seed=5"]):
+        run, p2 = to_dict(compose("run", extra)), to_dict(compose("predictor_train", extra))
+        assert all(run[k] == p2[k] for k in ("source", "preprocess", "predictor", "artifacts_dir"))
+    assert to_dict(compose("run", ["scale=demo"]))["predictor"] == to_dict(compose("predictor_train", ["predictor=tiny"]))["predictor"]
+
+
 def test_unknown_reward_preset_is_a_clear_hydra_error():
     from hydra.errors import MissingConfigException
 
