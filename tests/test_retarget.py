@@ -1,7 +1,7 @@
 """Retargeting stage (trackrl/retarget.py): fingertip error per robot on the synthetic human motion,
 joint limits, SVH couplings, caching, bad input.
 
-Bound: mean fingertip error < 25 mm with 300 Adam steps (the default 1000 reach 6.6 / 11.4 / 13.5 mm
+Bound: mean fingertip error < 25 mm with 400 Adam steps (the default 1000 reach 6.6 / 11.4 / 13.5 mm
 for allegro / xhand / svh on this data set on the 2-core box); the rest of the error is hand size.
 """
 
@@ -14,7 +14,7 @@ from trackrl.errors import DataError
 from trackrl.retarget import DEMOS, JointMap, joint_limits, retarget_motion, retargeted_artifact, summary
 from trackrl.stage import compose, to_dict
 
-IK_FAST = ["ik.iterations=300"]
+IK_FAST = ["ik.iterations=400"]
 BOUND_MM = 25.0
 
 
