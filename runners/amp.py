@@ -162,8 +162,10 @@ class AdversarialReward:
     def reset(self, env_ids: torch.Tensor) -> None:
         """Fill the windows of reset worlds with their reset keypoints."""
         env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
-        if env_ids.numel():
-            self.buf[env_ids] = self.env.keypoints[env_ids][:, None, self.slots]
+        if env_ids.numel():  # out of place: buf may be an inference-mode tensor from the rollout
+            buf = self.buf.clone()
+            buf[env_ids] = self.env.keypoints[env_ids][:, None, self.slots]
+            self.buf = buf
 
     def features(self, windows: torch.Tensor) -> torch.Tensor:
         return relative_windows(windows, self.scale)

@@ -19,7 +19,8 @@ JSON channels
     ``/eval/summary``     one message: ``steps``, ``worlds``, ``mean_reward``, ``success_rate``,
         ``pred_err_mm`` (mean Π_h error over the rollout, null without a tracking term).
     ``/run/summary``      one message: ``iterations``, ``learning_rate``, ``agent_steps``,
-        ``wall_s``, ``run_dir``, ``onnx`` (file name), ``resumed_from`` (iteration or null).
+        ``wall_s``, ``run_dir``, ``onnx`` (file name), ``resumed_from`` (iteration or null),
+        ``device``, ``predictor_artifact`` (path of the predictor.mcap the tracking term used, or null).
 Foxglove channels (log time = eval step x control dt, in ns; frame ``table``)
     ``/eval/scene``       ``foxglove.SceneUpdate`` per eval step: per world ``w`` an entity
         ``world<w>/fingertips`` (robot's mapped fingertips kʳ, blue spheres, 1.5 cm) and

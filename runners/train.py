@@ -115,6 +115,14 @@ def _predictor_upstream(c: dict, reward: dict) -> dict:
     return {"predictor": art.digest}
 
 
+def tracking_artifact(reward: dict) -> str | None:
+    """The predictor artifact path the tracking term was given (None without one)."""
+    for group in ("terms", "task_terms"):
+        for name in tracking_terms(reward.get(group) or {}):
+            return (reward[group][name].get("params") or {}).get("artifact")
+    return None
+
+
 @torch.inference_mode()
 def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingReward | None, steps: int,
              worlds: int, dt: float) -> tuple[dict, dict]:
@@ -210,7 +218,8 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
     summary = {"iterations": iterations, "learning_rate": float(runner.alg.learning_rate),
                "agent_steps": iterations * int(agent["num_steps_per_env"]) * env.num_envs,
                "wall_s": time.time() - started, "run_dir": str(run_dir), "onnx": onnx_path.name,
-               "resumed_from": resumed_from, "device": device}
+               "resumed_from": resumed_from, "device": device,
+               "predictor_artifact": tracking_artifact(reward)}
     config = c
     artifact = write_run_artifact(run_dir / "run.mcap", config=config, upstream=upstream, curves=runner.curves,
                                   summary=summary, eval_arrays=arrays, eval_summary=eval_summary,
