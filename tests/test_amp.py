@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from types import SimpleNamespace
 
 import numpy as np
@@ -28,7 +29,7 @@ def test_constant_discriminator_has_zero_gradient_penalty_and_lsgan_value():
     loss, stats = discriminator_loss(disc, torch.randn(16, 6), torch.randn(16, 6), gp_weight=10.0)
     assert stats["amp_gp"] == 0.0
     assert stats["amp_disc"] == pytest.approx(4.0)   # (1-1)^2 + (1+1)^2
-    assert float(loss) == pytest.approx(4.0)
+    assert float(loss.detach()) == pytest.approx(4.0)
 
 
 def test_discriminator_separates_moving_from_static_windows():
@@ -128,3 +129,37 @@ def test_amp_dense_preset_uses_dense_terms():
     assert c["reward"]["method"] == "amp_dense" and c["reward"]["task_terms"] == c["task"]["dense_terms"]
     assert c["reward"]["algorithm"]["class_name"] == "runners.amp:AMPPPO"
     assert c["reward"]["terms"]["amp"]["params"]["gp"] == 10.0
+
+
+def test_checkpoint_round_trip_restores_the_discriminator(human_motion_overrides, human_motion_artifact, tmp_path):
+    from runners.amp import AMPPPO
+    from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
+    from runners.train import build_env, env_reward_cfg
+    from trackrl.stage import compose, to_dict
+
+    c = to_dict(compose("run", human_motion_overrides + ["scale=smoke", "reward=amp"]))
+    env = build_env(c, env_reward_cfg(c["reward"]), "cpu")
+    agent = {**c["agent"], "algorithm": {**c["agent"]["algorithm"], **c["reward"]["algorithm"]}}
+    runner = TrackrlRunner(InstrumentedEnv(env), train_cfg_from(agent, env.num_envs), log_dir=str(tmp_path), device="cpu")
+    alg = runner.alg
+    assert isinstance(alg, AMPPPO) and len(alg.terms) == 1
+    saved = copy.deepcopy(alg.save())     # state_dict() holds references: copy, as torch.save would
+    disc = alg.terms[0].disc
+    ref = {k: v.clone() for k, v in disc.state_dict().items()}
+    with torch.no_grad():
+        for p in disc.parameters():
+            p.add_(1.0)
+    alg.load(saved, None, True)
+    assert all(torch.equal(ref[k], v) for k, v in disc.state_dict().items())
+
+
+def test_amp_algorithm_without_an_adversarial_term_is_a_config_error(human_motion_overrides, human_motion_artifact, tmp_path):
+    from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
+    from runners.train import build_env, env_reward_cfg
+    from trackrl.stage import compose, to_dict
+
+    c = to_dict(compose("run", human_motion_overrides + ["scale=smoke", "reward=task"]))
+    env = build_env(c, env_reward_cfg(c["reward"]), "cpu")
+    agent = {**c["agent"], "algorithm": {**c["agent"]["algorithm"], "class_name": "runners.amp:AMPPPO"}}
+    with pytest.raises(ConfigError, match="no runners.amp:AdversarialReward term"):
+        TrackrlRunner(InstrumentedEnv(env), train_cfg_from(agent, env.num_envs), log_dir=str(tmp_path), device="cpu")

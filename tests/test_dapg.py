@@ -138,3 +138,13 @@ def test_demos_of_another_robot_are_refused(env_and_runner, human_motion_overrid
     alg.demo_cfg = {"artifact": str(other.path)}
     with pytest.raises(ArtifactError, match="retargeted to robot 'xhand'"):
         alg.attach_demos(env)
+
+
+def test_checkpoint_keeps_the_dapg_iteration(env_and_runner):
+    _, _, runner = env_and_runner
+    alg = runner.alg
+    saved = alg.save()
+    k = alg.bc_iteration
+    alg.bc_iteration = 0
+    alg.load(saved, None, True)
+    assert alg.bc_iteration == k == saved["dapg_iteration"]
