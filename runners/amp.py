@@ -34,12 +34,14 @@ Plumbing (rsl-rl's PPO is not copied):
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import torch
 import torch.nn as nn
 
 from runners.ppo import CappedLrPPO
-from trackrl.errors import ConfigError, DataError
+from trackrl.errors import ConfigError
 
 
 def style_reward(d: torch.Tensor) -> torch.Tensor:
@@ -109,7 +111,7 @@ def load_human_fingertips(human_motion) -> dict:
     from trackrl.artifacts import Artifact
     from data_pipeline import human_motion_artifact, schema
 
-    if isinstance(human_motion, (str,)):
+    if isinstance(human_motion, (str, os.PathLike)):
         art = Artifact(human_motion, stage=schema.STAGE, schema_version=schema.SCHEMA_VERSION)
     elif isinstance(human_motion, Artifact):
         art = human_motion
