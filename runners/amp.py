@@ -216,9 +216,22 @@ class AdversarialReward:
                     loss, stats = discriminator_loss(self.disc, human, policy, self.gp)
                     self.optimizer.zero_grad()
                     loss.backward()
+                    self._average_gradients()
                     self.optimizer.step()
             self._push_replay(fresh)
         return stats
+
+    def _average_gradients(self) -> None:
+        """Multi-GPU (torchrun, one env shard per rank): D's gradients are averaged over the ranks, as
+        rsl-rl does for the policy; D starts identical everywhere (same ``seed``), so it stays so."""
+        import torch.distributed as dist
+
+        if not (dist.is_available() and dist.is_initialized()) or dist.get_world_size() == 1:
+            return
+        for p in self.disc.parameters():
+            if p.grad is not None:
+                dist.all_reduce(p.grad, op=dist.ReduceOp.SUM)
+                p.grad /= dist.get_world_size()
 
     def state_dict(self) -> dict:
         return {"disc": self.disc.state_dict(), "optimizer": self.optimizer.state_dict()}

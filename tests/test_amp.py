@@ -163,3 +163,40 @@ def test_amp_algorithm_without_an_adversarial_term_is_a_config_error(human_motio
     agent = {**c["agent"], "algorithm": {**c["agent"]["algorithm"], "class_name": "runners.amp:AMPPPO"}}
     with pytest.raises(ConfigError, match="no runners.amp:AdversarialReward term"):
         TrackrlRunner(InstrumentedEnv(env), train_cfg_from(agent, env.num_envs), log_dir=str(tmp_path), device="cpu")
+
+
+def _rank(rank: int, world: int, port: int, out) -> None:
+    import torch.distributed as dist
+
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    env = SimpleNamespace(keypoints=torch.zeros(3, 5, 3), keypoint_rewarded=torch.ones(5, dtype=torch.bool),
+                          device="cpu", num_envs=3)
+    term = AdversarialReward(env, window=2, hidden=(8,), motion=_motion([10, 10]), batch_size=4, seed=3)
+    g = torch.Generator().manual_seed(100 + rank)        # every rank sees other rollouts
+    for _ in range(4):
+        env.keypoints = torch.rand(3, 5, 3, generator=g)
+        term(env)
+    term.update()
+    out.put((rank, [p.detach().clone() for p in term.disc.parameters()]))
+    dist.destroy_process_group()
+
+
+def test_discriminator_stays_identical_across_ranks():
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ctx = mp.get_context("spawn")
+    out = ctx.Queue()
+    procs = [ctx.Process(target=_rank, args=(r, 2, port, out)) for r in range(2)]
+    for p in procs:
+        p.start()
+    got = dict(out.get(timeout=120) for _ in procs)
+    for p in procs:
+        p.join(timeout=60)
+    assert all(p.exitcode == 0 for p in procs)
+    assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(got[0], got[1]))
