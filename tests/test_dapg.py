@@ -148,3 +148,16 @@ def test_checkpoint_keeps_the_dapg_iteration(env_and_runner):
     alg.bc_iteration = 0
     alg.load(saved, None, True)
     assert alg.bc_iteration == k == saved["dapg_iteration"]
+
+
+def test_warm_start_fits_the_demos(env_and_runner):
+    _, _, runner = env_and_runner
+    alg = runner.alg
+    torch.manual_seed(0)
+    with torch.no_grad():
+        before = float(alg.bc_loss(batch_size=10 ** 6))
+    alg.warmstart_epochs, alg.warmstart_lr = 30, 3e-3
+    alg.warm_start()
+    with torch.no_grad():
+        after = float(alg.bc_loss(batch_size=10 ** 6))
+    assert after < before - 2.0, (before, after)
