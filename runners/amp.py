@@ -91,9 +91,10 @@ class HumanWindows:
                               f"(longest {int(lengths.max()) if len(lengths) else 0} steps); use a shorter "
                               f"window")
         starts, ends = seq_start[:-1][keep], seq_start[1:][keep]
-        # one window ending at every frame t of a kept sequence [s, e): frames t-W+1..t, clamped at s
-        first = np.concatenate([np.full(e - s, s) for s, e in zip(starts, ends)])
-        begin = np.concatenate([np.arange(s - (window - 1), e - (window - 1)) for s, e in zip(starts, ends)])
+        # one window ending at every frame t in [s+1, e) of a kept sequence [s, e): frames t-W+1..t,
+        # clamped at s — as a robot window after its first step from a reset (never all padding)
+        first = np.concatenate([np.full(e - s - 1, s) for s, e in zip(starts, ends)])
+        begin = np.concatenate([np.arange(s - (window - 2), e - (window - 1)) for s, e in zip(starts, ends)])
         self.first = torch.as_tensor(first, device=device)
         self.begin = torch.as_tensor(begin, device=device)
         self.tips = torch.as_tensor(fingertips, dtype=torch.float32, device=device)[:, slots]

@@ -68,13 +68,13 @@ def _motion(lengths):
 def test_human_windows_stay_inside_sequences_and_pad_the_start():
     m = _motion([6, 9, 3])
     hw = HumanWindows(m["fingertips"], m["seq_start"], 4, torch.ones(5, dtype=torch.bool), "cpu", "t")
-    assert hw.num_windows == 6 + 9   # the 3-frame sequence is shorter than the window: skipped
+    assert hw.num_windows == 5 + 8   # windows end at frames 1.. of a sequence; the 3-frame one is skipped
     win = hw.sample(500, torch.Generator().manual_seed(0))[..., 0, 0]   # [n, W]
     assert torch.all(win.floor() == win[:, :1].floor())                  # one sequence per window
     steps = torch.diff(win, dim=1)
     assert torch.all((steps.abs() < 1e-6) | ((steps - 0.01).abs() < 1e-5))   # repeats only as padding
     assert torch.all((steps[:, 1:] >= steps[:, :-1] - 1e-6))                 # padding only at the start
-    assert (steps[:, 0].abs() < 1e-6).any()
+    assert (steps[:, 0].abs() < 1e-6).any() and torch.all(steps[:, -1] > 0)   # padded starts; never all padding
 
 
 def test_window_longer_than_every_sequence_is_a_config_error():
