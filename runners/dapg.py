@@ -116,6 +116,9 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
         rows["cloud"].append(cloud)
         rows["order"].append(np.tile(rng.permutation(n_obj), (b - a - 1, 1)))
         rows["action"].append(act)
+    if not rows["action"]:
+        raise DataError(f"{where}: no demos for robot {robot.name}: the {len(keep)} kept sequences are shorter "
+                        f"than 2 frames (no (obs, action) pair)")
     t = {k: torch.as_tensor(np.concatenate(v), device=dev) for k, v in rows.items()}
     state = SimpleNamespace(robot_qpos=t["qpos"].float(), robot_qvel=t["qvel"].float(), prev_action=t["prev"].float(),
                             palm_pos=t["palm_pos"].float(), palm_quat=t["palm_quat"].float(),
