@@ -33,8 +33,8 @@ force: false
 progress: false
 
 hydra:
-  run:
-    dir: outputs/run/${hydra:runtime.choices.task}-${hydra:runtime.choices.robot}-${hydra:runtime.choices.reward}/${now:%Y-%m-%d_%H-%M-%S}
+  run:   # launch_time = now, but one instant for all torchrun ranks (runners/distributed.py): one folder
+    dir: outputs/run/${hydra:runtime.choices.task}-${hydra:runtime.choices.robot}-${hydra:runtime.choices.reward}/${launch_time:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: outputs/multirun/run/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}-${hydra:runtime.choices.reward}-seed${seed}

@@ -15,6 +15,10 @@ Resume: ``resume=true`` loads the newest ``model_<it>.pt`` in the run folder (ac
 their observation normalisers, optimiser, learning rate, curves, RNG) and runs iterations
 ``it+1 .. max_iterations-1``, so an interrupted run ends with the same iteration count as a straight
 one. rsl-rl's own ``learn`` would restart at ``it`` (repeating it); we set the counter to ``it+1``.
+Under torchrun every rank loads the same checkpoint (rank 0 wrote it; rsl-rl broadcasts rank 0's
+parameters before learning); only rank 0 restores the saved RNG state, the others keep their own
+rank-seeded streams (restoring rank 0's stream would make every rank sample the same noise).
+Rank 0 alone writes TensorBoard and checkpoints (``writer=False`` elsewhere, as rsl-rl's own gate).
 """
 
 from __future__ import annotations
@@ -105,12 +109,16 @@ class CurveLogger(Logger):
 class TrackrlRunner(OnPolicyRunner):
     """OnPolicyRunner with per-iteration curves and resumable RNG/curves in checkpoints."""
 
-    def __init__(self, env: VecEnv, train_cfg: dict, log_dir: str | None = None, device: str = "cpu") -> None:
+    def __init__(self, env: VecEnv, train_cfg: dict, log_dir: str | None = None, device: str = "cpu",
+                 writer: bool = True) -> None:
         super().__init__(env, train_cfg, log_dir, device)
+        self.is_writer = writer and self.gpu_global_rank == 0
         logger = CurveLogger(log_dir=log_dir, cfg=self.cfg, env_cfg=self.env.cfg, num_envs=self.env.num_envs,
                              is_distributed=self.is_distributed, gpu_world_size=self.gpu_world_size,
                              gpu_global_rank=self.gpu_global_rank, device=self.device)
         logger.curves, logger.sources = [], []
+        # rsl-rl writes TensorBoard and checkpoints only while logger.writer exists: none off rank 0
+        logger.disable_logs = logger.disable_logs or not self.is_writer
         self.logger = logger
 
     @property
@@ -118,6 +126,8 @@ class TrackrlRunner(OnPolicyRunner):
         return self.logger.curves  # type: ignore[attr-defined]
 
     def save(self, path: str, infos: dict | None = None) -> None:
+        if not self.is_writer:
+            return
         infos = dict(infos or {})
         infos["curves"] = list(self.curves)
         infos["torch_rng"] = torch.get_rng_state()
@@ -137,9 +147,9 @@ class TrackrlRunner(OnPolicyRunner):
         except (RuntimeError, KeyError) as e:
             raise TrackrlError(f"{path}: checkpoint does not fit this config ({type(e).__name__}: {e})") from e
         self.logger.curves[:] = [r for r in infos.get("curves", []) if r["iteration"] <= it]  # type: ignore[attr-defined]
-        if "torch_rng" in infos:
+        if "torch_rng" in infos and self.is_writer:
             torch.set_rng_state(infos["torch_rng"])
-        if "cuda_rng" in infos and str(self.device).startswith("cuda"):
+        if "cuda_rng" in infos and str(self.device).startswith("cuda") and self.is_writer:
             torch.cuda.set_rng_state(infos["cuda_rng"], torch.device(self.device))
         self.current_learning_iteration = it + 1
         print(f"[trackrl] resumed {path} (iteration {it}, learning rate {self.alg.learning_rate:.3g})")

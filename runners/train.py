@@ -11,6 +11,10 @@ Order of work:
    loads the newest checkpoint there; learn up to ``agent.max_iterations``.
 4. Roll the deterministic policy out for ``eval.steps`` steps, export the actor to ONNX, write
    ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
+
+Under ``torchrun`` (:mod:`runners.distributed`): each rank runs all of this on ``cuda:LOCAL_RANK`` with
+its own seed; rank 0 does steps 1-2 first (building missing artifacts), and alone writes step 4's
+files, TensorBoard and checkpoints; rsl-rl syncs parameters and gradients.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
+from runners import distributed
+from runners.distributed import RankInfo, rank_seed, writer_first
 from runners.export import export_actor_onnx
 from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TrackrlRunner, latest_checkpoint, train_cfg_from
@@ -37,8 +43,8 @@ TRACK_FUNC = "runners.tracking:TrackingReward"
 @dataclass
 class RunResult:
     run_dir: Path
-    artifact: Path
-    onnx: Path
+    artifact: Path | None            # None on torchrun ranks != 0 (rank 0 alone writes files)
+    onnx: Path | None
     iterations: int                  # learning iterations completed in total (incl. before a resume)
     learning_rate: float
     curves: list[dict] = field(default_factory=list)
@@ -46,12 +52,9 @@ class RunResult:
     resumed_from: int | None = None
 
 
-def resolve_device(device: str) -> str:
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={device}: CUDA is not available on this machine (use device=cpu)")
-    return device
+def resolve_device(device: str, rank: RankInfo | None = None) -> str:
+    """cpu | cuda | cuda:N | auto -> this process's device (``cuda:LOCAL_RANK`` under torchrun)."""
+    return distributed.resolve_device(device, rank or RankInfo.from_env())
 
 
 ENV_KEYS = ("task", "robot", "sim", "num_envs", "device", "seed", "episode_length")
@@ -157,25 +160,30 @@ def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingRewa
     return arrays, summary
 
 
-def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
-    """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None)."""
+def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
+    """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
+    ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None)."""
     started = time.time()
     c = to_dict(cfg)
+    rank = rank or RankInfo.from_env()
     run_dir = Path(run_dir or c.get("run_dir") or "outputs/run/manual").absolute()
     run_dir.mkdir(parents=True, exist_ok=True)
-    device = resolve_device(str(c.get("device", "cpu")))
+    device = resolve_device(str(c.get("device", "cpu")), rank)
     setup_torch(device)
     if c.get("resume", False) and latest_checkpoint(run_dir) is None:   # before any expensive work
         raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
                           f"hydra.run.dir to the folder of the run to continue, or resume=false")
 
     reward = env_reward_cfg(c["reward"])
-    c_dev = {**c, "device": device}
-    upstream = _predictor_upstream(c_dev, reward)
-    # seeded after stages 1-2 (which draw random numbers only when they must train)
-    torch.manual_seed(int(c.get("seed", 0)))
-    np.random.seed(int(c.get("seed", 0)))
-    env = build_env(c, reward, device)
+    # ranks != 0 enter after rank 0 found/built stages 1-2 and its env: they only read the cache
+    c_dev = {**c, "device": device, **({} if rank.is_writer else {"force": False})}
+    with writer_first(rank, "upstream"):
+        upstream = _predictor_upstream(c_dev, reward)
+        # seeded after stages 1-2 (which draw random numbers only when they must train); per rank
+        seed = rank_seed(int(c.get("seed", 0)), rank)
+        torch.manual_seed(seed)
+        np.random.seed(seed)
+        env = build_env({**c, "seed": seed}, reward, device)
     tracking = find_tracking_term(env)
     if upstream and tracking is None:
         raise TrackrlError("reward has a tracking term but the env's reward manager holds no TrackingReward")
@@ -185,7 +193,8 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
     agent = c["agent"]
     if c["reward"].get("algorithm"):  # a baseline preset brings its PPO subclass (conf/reward/amp.yaml, dapg.yaml)
         agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
-    runner = TrackrlRunner(ienv, train_cfg_from(agent, env.num_envs), log_dir=str(run_dir), device=device)
+    runner = TrackrlRunner(ienv, train_cfg_from(agent, env.num_envs), log_dir=str(run_dir), device=device,
+                           writer=rank.is_writer)
     upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
     runner.logger.sources.append(ienv.perf)
     start, resumed_from = 0, None
@@ -204,6 +213,13 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
                                    f"agent.algorithm.max_learning_rate / robot.max_lr) [{e}]") from e
             raise
     iterations = max(total, start)
+    if not rank.is_writer:  # rank 0 evaluates and writes the run's files
+        if callable(getattr(env, "close", None)):
+            env.close()
+        distributed.shutdown()
+        return RunResult(run_dir=run_dir, artifact=None, onnx=None, iterations=iterations,
+                         learning_rate=float(runner.alg.learning_rate), curves=list(runner.curves),
+                         resumed_from=resumed_from)
 
     ev = c.get("eval", {}) or {}
     arrays, eval_summary = (None, None)
@@ -216,7 +232,8 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
                   "obs_groups": runner.cfg["obs_groups"]["actor"], "num_actions": int(env.num_actions),
                   "class_name": agent["actor"]["class_name"], "config": agent["actor"]}
     summary = {"iterations": iterations, "learning_rate": float(runner.alg.learning_rate),
-               "agent_steps": iterations * int(agent["num_steps_per_env"]) * env.num_envs,
+               "agent_steps": iterations * int(agent["num_steps_per_env"]) * env.num_envs * rank.world_size,
+               "world_size": rank.world_size,
                "wall_s": time.time() - started, "run_dir": str(run_dir), "onnx": onnx_path.name,
                "resumed_from": resumed_from, "device": device,
                "predictor_artifact": tracking_artifact(reward)}
@@ -227,6 +244,7 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None) -> RunResult:
     close = getattr(env, "close", None)
     if callable(close):
         close()
+    distributed.shutdown()
     return RunResult(run_dir=run_dir, artifact=artifact, onnx=onnx_path, iterations=iterations,
                      learning_rate=float(runner.alg.learning_rate), curves=list(runner.curves),
                      eval=eval_summary or {}, resumed_from=resumed_from)

@@ -5,6 +5,7 @@
     python -m trackrl.run scale=gpu device=cuda reward=dense
     python -m trackrl.run resume=true hydra.run.dir=<run folder>        # continue a killed run
     python -m trackrl.run -m reward=ours,dense,task seed=0,1,2          # one folder per job
+    torchrun --nproc_per_node=2 -m trackrl.run device=cuda scale=gpu    # 2 GPUs (runners.distributed)
 
 Each run folder holds rsl-rl's TensorBoard logs, checkpoints ``model_<it>.pt``, ``policy.onnx`` and
 ``run.mcap`` (schema: :mod:`runners.run_artifact`). The work is :func:`runners.train.train`.
@@ -15,6 +16,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
+import runners.distributed  # noqa: F401  (registers the ${launch_time:} resolver of hydra.run.dir)
 from trackrl.stage import CONF_DIR, user_errors
 
 
@@ -26,6 +28,8 @@ def main(cfg: DictConfig) -> None:
 
     with user_errors():
         result = train(cfg, run_dir=HydraConfig.get().runtime.output_dir)
+        if result.artifact is None:  # a torchrun rank != 0: rank 0 wrote the files
+            return
         print(f"[trackrl] run folder:   {result.run_dir}")
         print(f"[trackrl] run artifact: {result.artifact}")
         print(f"[trackrl] ONNX policy:  {result.onnx}")
