@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +116,7 @@ def test_reader_recovers_ground_truth(human_motion_overrides):
     assert checked_flipped and checked_mirrored
 
 
-def test_cache_hit_and_force(human_motion_overrides, human_motion_artifact, capsys):
+def test_cache_hit_and_force(human_motion_overrides, human_motion_artifact, capsys, tmp_path):
     cfg = compose("data_pipeline", human_motion_overrides)
     capsys.readouterr()
     again = build_human_motion(cfg)
@@ -123,7 +124,15 @@ def test_cache_hit_and_force(human_motion_overrides, human_motion_artifact, caps
     assert again.path == human_motion_artifact.path
     assert again.path == Path(cfg.artifacts_dir).absolute() / "human_motion" / stage_key(cfg) / \
         "human_motion.mcap"
-    forced = build_human_motion(compose("data_pipeline", human_motion_overrides + ["force=true"]))
+    # force=true rewrites the artifact: do it in a private cache (a copy of the shared one), so
+    # the session fixture's file — whose digest later stages' tests compare with — stays as it is.
+    private = tmp_path / "artifacts"
+    shutil.copytree(Path(cfg.artifacts_dir), private)
+    mine = [o for o in human_motion_overrides if not o.startswith("artifacts_dir=")]
+    mine.append(f"artifacts_dir={private}")
+    again = build_human_motion(compose("data_pipeline", mine))
+    assert "cache hit" in capsys.readouterr().out
+    forced = build_human_motion(compose("data_pipeline", mine + ["force=true"]))
     out = capsys.readouterr().out
     assert "cache hit" not in out and "wrote human_motion artifact" in out
     assert forced.path == again.path
