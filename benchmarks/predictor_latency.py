@@ -94,6 +94,7 @@ def main():
     ap.add_argument("--train", action="store_true", help="also time training steps")
     ap.add_argument("--train-batch", type=int, default=64)
     ap.add_argument("--train-window", type=int, default=48, help="DexYCB clips are ~48 steps at 20 Hz")
+    ap.add_argument("--profile", action="store_true", help="profile the cached step (first batch/dtype)")
     args = ap.parse_args()
     dev = torch.device(args.device)
     if dev.type == "cpu":
@@ -126,6 +127,19 @@ def main():
             sp = row.get("recompute-L", float("nan")) / row.get("cached", float("nan"))
             print(f"{n:7d} {dt:>5s} " + "".join(f"{row[m]:16.2f}" for m in args.modes) + f"{sp:15.1f}x",
                   flush=True)
+    if args.profile:
+        from torch.profiler import ProfilerActivity, profile
+
+        dtype = torch.bfloat16 if args.dtypes[0] == "bf16" else torch.float32
+        inc = IncrementalPredictor(base, batches[0], dev, dtype=dtype)
+        time_steps(inc, batches[0], dev, 2, 2, args.objects)
+        acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])
+        with profile(activities=acts) as prof:
+            time_steps(inc, batches[0], dev, 3, 0, args.objects)
+        key = "self_cuda_time_total" if cuda else "self_cpu_time_total"
+        print(f"profile: cached step, batch {batches[0]}, {args.dtypes[0]} (3 steps)")
+        print(prof.key_averages().table(sort_by=key, row_limit=14, max_name_column_width=60))
+        del inc
     if args.train:
         for bf16 in ([True, False] if cuda else [False]):
             sps = train_throughput(cfg, dev, args.train_batch, args.train_window, 5 if cuda else 2, bf16)

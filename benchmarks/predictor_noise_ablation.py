@@ -3,7 +3,7 @@ closed-loop drift on the validation split (the paper claims noise reduces drift)
 
     python benchmarks/predictor_noise_ablation.py                          # predictor=tiny, CPU ok
     python benchmarks/predictor_noise_ablation.py predictor=paper device=cuda
-    python benchmarks/predictor_noise_ablation.py --sigmas 0 0.005 0.02 predictor.train.epochs=60
+    python benchmarks/predictor_noise_ablation.py --sigmas 0,0.003,0.01 predictor.train.epochs=90
 
 Extra arguments are Hydra overrides of ``predictor_train``; artifacts are cached, so a rerun only
 prints. Each variant's table and training time are printed, then a one-line summary per variant.
@@ -22,8 +22,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sigmas", type=float, nargs="+", default=[0.0, 0.01], help="input noise σ, metres")
+    ap.add_argument("--sigmas", default="0,0.01", help="comma-separated input noise σ values, metres")
     args, overrides = ap.parse_known_args()
+    sigmas = [float(x) for x in args.sigmas.split(",")]
     if not any(o.startswith("predictor=") for o in overrides):
         overrides = ["predictor=tiny"] + overrides
     from trackrl.predictor import predictor_artifact
@@ -31,7 +32,7 @@ def main():
     from trackrl.stage import compose
 
     rows = []
-    for sigma in args.sigmas:
+    for sigma in sigmas:
         cfg = compose("predictor_train", overrides + [f"predictor.train.input_noise={sigma}", "progress=false"])
         art = predictor_artifact(cfg)
         m = metrics(art)
