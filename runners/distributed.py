@@ -10,7 +10,9 @@ TensorBoard and checkpoints on ranks != 0. This module holds the rest, the rank 
   becomes ``cuda:LOCAL_RANK`` for the env (warp), PPO and the rank's own Π_h copy; ``device=cpu`` or a
   ``LOCAL_RANK`` without a visible GPU is a :class:`ConfigError`.
 * :func:`rank_seed`: rank r seeds env, torch and numpy with ``seed + r * RANK_SEED_STRIDE`` so ranks
-  sample different worlds; rank 0 keeps ``seed`` (a 1-GPU run is unchanged).
+  sample different worlds and action noise; rank 0 keeps ``seed`` (a 1-GPU run is unchanged).
+  :func:`shared_init` builds the networks from the common ``seed`` on every rank: rsl-rl broadcasts
+  only actor/critic (and RND), so e.g. AMP's discriminator, whose gradients are averaged, must start equal.
 * :func:`writer_first`: stages 1-2 (and the env build) run on rank 0 first, the other ranks enter the
   block only when rank 0 left it, and then find everything in the artifact cache (nothing is built
   twice, no two ranks write one checkpoint of stage 2). The signal goes through torchrun's rendezvous
@@ -113,6 +115,17 @@ def resolve_device(device: str, info: RankInfo) -> str:
 def rank_seed(seed: int, info: RankInfo) -> int:
     """The env/torch/numpy seed of this rank: different worlds per rank, rank 0 unchanged."""
     return int(seed) + RANK_SEED_STRIDE * info.rank
+
+
+@contextlib.contextmanager
+def shared_init(info: RankInfo, seed: int) -> Iterator[None]:
+    """Torch draws inside come from ``seed`` on every rank; after it, the rank's own stream again."""
+    if not info.distributed:
+        yield
+        return
+    torch.manual_seed(int(seed))
+    yield
+    torch.manual_seed(rank_seed(seed, info))
 
 
 # --- coordination through torchrun's rendezvous store ----------------------------------------------

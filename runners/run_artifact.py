@@ -8,8 +8,8 @@ metadata ``trackrl``
 JSON channels
     ``/train/iteration``  one message per learning iteration, log time = iteration index:
         ``iteration``, ``agent_steps`` (env transitions so far, all worlds), ``steps_per_s``
-        (rsl-rl's collection+learning throughput), ``env_steps_per_s`` (world-steps/s of env.step
-        alone, end to end incl. Π_h), ``pi_h_share`` / ``pi_h_ms_per_step`` (only with
+        (rsl-rl's collection+learning throughput, all torchrun ranks), ``env_steps_per_s``
+        (world-steps/s of rank 0's env.step alone, end to end incl. Π_h), ``pi_h_share`` / ``pi_h_ms_per_step`` (only with
         ``profile=true``), ``learning_rate``, ``action_std``, ``loss`` {value, surrogate, entropy},
         ``success_rate`` (first ``extras["log"]`` key containing "success", or null),
         ``mean_return``, ``mean_episode_length`` (rsl-rl's 100-episode buffers, when episodes ended),
@@ -20,7 +20,8 @@ JSON channels
         ``pred_err_mm`` (mean Π_h error over the rollout, null without a tracking term).
     ``/run/summary``      one message: ``iterations``, ``learning_rate``, ``agent_steps``,
         ``wall_s``, ``run_dir``, ``onnx`` (file name), ``resumed_from`` (iteration or null),
-        ``device``, ``predictor_artifact`` (path of the predictor.mcap the tracking term used, or null).
+        ``device``, ``predictor_artifact`` (path of the predictor.mcap the tracking term used, or null),
+        ``world_size`` (torchrun processes, 1 GPU each; ``agent_steps`` counts all of them).
 Foxglove channels (log time = eval step x control dt, in ns; frame ``table``)
     ``/eval/scene``       ``foxglove.SceneUpdate`` per eval step: per world ``w`` an entity
         ``world<w>/fingertips`` (robot's mapped fingertips kʳ, blue spheres, 1.5 cm) and

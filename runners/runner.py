@@ -77,7 +77,9 @@ class CurveLogger(Logger):
         row = {"iteration": int(it),
                "agent_steps": int((it + 1) * self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size),
                "collect_s": float(collect_time), "learn_s": float(learn_time),
-               "steps_per_s": float(self.cfg["num_steps_per_env"] * self.num_envs / max(collect_time + learn_time, 1e-9)),
+               # all ranks' transitions (as agent_steps): ranks wait for each other in every update
+               "steps_per_s": float(self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
+                                    / max(collect_time + learn_time, 1e-9)),
                "learning_rate": float(learning_rate),
                "action_std": float(action_std.mean().item()),
                "loss": {k: float(v) for k, v in loss_dict.items()}}

@@ -169,6 +169,8 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     run_dir = Path(run_dir or c.get("run_dir") or "outputs/run/manual").absolute()
     run_dir.mkdir(parents=True, exist_ok=True)
     device = resolve_device(str(c.get("device", "cpu")), rank)
+    if rank.distributed and device.startswith("cuda"):  # a bare "cuda" tensor is this rank's GPU, not GPU 0
+        torch.cuda.set_device(device)
     setup_torch(device)
     if c.get("resume", False) and latest_checkpoint(run_dir) is None:   # before any expensive work
         raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
@@ -193,8 +195,9 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     agent = c["agent"]
     if c["reward"].get("algorithm"):  # a baseline preset brings its PPO subclass (conf/reward/amp.yaml, dapg.yaml)
         agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
-    runner = TrackrlRunner(ienv, train_cfg_from(agent, env.num_envs), log_dir=str(run_dir), device=device,
-                           writer=rank.is_writer)
+    with distributed.shared_init(rank, int(c.get("seed", 0))):   # identical networks on every rank
+        runner = TrackrlRunner(ienv, train_cfg_from(agent, env.num_envs), log_dir=str(run_dir), device=device,
+                               writer=rank.is_writer)
     upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
     runner.logger.sources.append(ienv.perf)
     start, resumed_from = 0, None
@@ -213,10 +216,10 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                                    f"agent.algorithm.max_learning_rate / robot.max_lr) [{e}]") from e
             raise
     iterations = max(total, start)
+    distributed.shutdown()  # every rank at once (NCCL's teardown is collective); no collectives follow
     if not rank.is_writer:  # rank 0 evaluates and writes the run's files
         if callable(getattr(env, "close", None)):
             env.close()
-        distributed.shutdown()
         return RunResult(run_dir=run_dir, artifact=None, onnx=None, iterations=iterations,
                          learning_rate=float(runner.alg.learning_rate), curves=list(runner.curves),
                          resumed_from=resumed_from)
@@ -244,7 +247,6 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     close = getattr(env, "close", None)
     if callable(close):
         close()
-    distributed.shutdown()
     return RunResult(run_dir=run_dir, artifact=artifact, onnx=onnx_path, iterations=iterations,
                      learning_rate=float(runner.alg.learning_rate), curves=list(runner.curves),
                      eval=eval_summary or {}, resumed_from=resumed_from)

@@ -207,3 +207,20 @@ def test_rank1_writes_nothing_resumes_rank0s_checkpoint_and_seeds_its_own_worlds
     assert _files(tmp_path) == before                   # no model_1.pt, TensorBoard file, run.mcap or ONNX
     s1 = 3 + distributed.RANK_SEED_STRIDE
     assert seen == [(3, 3, 3), (s1, s1, s1)]            # env, torch and numpy seeds follow the rank
+
+
+def test_networks_start_equal_on_every_rank_then_streams_differ():
+    from runners.distributed import shared_init
+
+    draws = []
+    for info in (RankInfo(2, 0, 0), RankInfo(2, 1, 1)):
+        torch.manual_seed(rank_seed(7, info))
+        with shared_init(info, 7):
+            init = torch.randn(4)                        # e.g. AMP's discriminator, not broadcast by rsl-rl
+        draws.append((init, torch.randn(4)))
+    assert torch.equal(draws[0][0], draws[1][0]) and not torch.equal(draws[0][1], draws[1][1])
+    torch.manual_seed(7)
+    with shared_init(RankInfo(), 7):                     # one process: the stream is left alone
+        a = torch.randn(4)
+    torch.manual_seed(7)
+    assert torch.equal(a, torch.randn(4))
