@@ -22,7 +22,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--sigmas", default="0,0.01", help="comma-separated input noise σ values, metres")
+    ap.add_argument("--sigmas", default="0,0.003,0.01", help="comma-separated input noise σ values, metres")
     args, overrides = ap.parse_known_args()
     sigmas = [float(x) for x in args.sigmas.split(",")]
     if not any(o.startswith("predictor=") for o in overrides):
