@@ -19,7 +19,7 @@ defaults:
   - scale: null          # demo | gpu: size presets (override the values below)
 
 artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
-device: cpu              # cpu | cuda | cuda:N | auto — env (warp), PPO and Π_h (and stage 2 if it must train)
+device: auto             # auto (cuda if available, else cpu) | cpu | cuda | cuda:N — env (warp), PPO and Π_h (and stage 2 if it must train)
 seed: 0
 num_envs: 64
 episode_length: 600      # control steps (30 s at 20 Hz)
