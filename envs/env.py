@@ -55,6 +55,8 @@ def make_env(overrides=(), config_name: str = "env") -> "TrackEnv":
 
 def _warp_device(device: str) -> str:
     device = str(device)
+    if device == "auto":  # the run config's default: the GPU when there is one
+        device = "cuda" if torch.cuda.is_available() and wp.get_cuda_device_count() > 0 else "cpu"
     if device == "cpu":
         return "cpu"
     if device.startswith("cuda"):
@@ -65,7 +67,7 @@ def _warp_device(device: str) -> str:
         if int(dev.split(":")[1]) >= wp.get_cuda_device_count():
             raise ConfigError(f"device={device!r}: only {wp.get_cuda_device_count()} CUDA device(s)")
         return dev
-    raise ConfigError(f"device={device!r} is not a device; use 'cpu' or 'cuda[:N]'")
+    raise ConfigError(f"device={device!r} is not a device; use 'auto', 'cpu' or 'cuda[:N]'")
 
 
 class TrackEnv(VecEnv):
