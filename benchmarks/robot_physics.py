@@ -30,10 +30,8 @@ def bench(variant: str, nworld: int, device: str, calls: int) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = scripted.grasp_scene(robot).compile()
-    qpos0 = model.qpos0.copy()
-    for joint, value in robot.home_qpos.items():
-        qpos0[model.joint(joint).qposadr[0]] = value
-    act = np.array([model.actuator(n).id for n in robot.actuators])
+    qpos0 = scripted.home_qpos0(robot, model)
+    act = scripted.actuator_ids(robot, model)
     ctrl = np.zeros((nworld, model.nu), np.float32)
     ctrl[:, act] = robot.home_ctrl()
     sim = WarpSim(model, nworld, steps_per_call=physics.CONTROL_DECIMATION, device=device,

@@ -34,10 +34,8 @@ def random_rollout(request):
     variant, dt = request.param
     robot = _robot(variant)
     model = scripted.grasp_scene(robot, timestep=dt).compile()
-    qpos0 = model.qpos0.copy()
-    for joint, value in robot.home_qpos.items():
-        qpos0[model.joint(joint).qposadr[0]] = value
-    act_ids = np.array([model.actuator(n).id for n in robot.actuators])
+    qpos0 = scripted.home_qpos0(robot, model)
+    act_ids = scripted.actuator_ids(robot, model)
     ctrl = np.zeros((NWORLD, model.nu), np.float32)
     ctrl[:, act_ids] = robot.home_ctrl()
     sim = WarpSim(model, NWORLD, steps_per_call=int(round(physics.CONTROL_DT / dt)), qpos0=qpos0,

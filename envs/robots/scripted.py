@@ -104,6 +104,19 @@ def _interp(keys, time: float):
     return np.concatenate([keys[-1][1], keys[-1][2]])
 
 
+def home_qpos0(robot: RobotSpec, model: mujoco.MjModel) -> np.ndarray:
+    """The model's ``qpos0`` with the robot's joints at its home configuration."""
+    qpos0 = model.qpos0.copy()
+    for joint, value in robot.home_qpos.items():
+        qpos0[model.joint(joint).qposadr[0]] = value
+    return qpos0
+
+
+def actuator_ids(robot: RobotSpec, model: mujoco.MjModel) -> np.ndarray:
+    """Model actuator indices of the robot's actuators, in the action order (arm, then hand)."""
+    return np.array([model.actuator(n).id for n in robot.actuators])
+
+
 def run_grasp(robot: RobotSpec, nworld: int = 1, device: str = "cpu", box_xy=(0.0, 0.0),
               grasp: dict | None = None, timestep: float = physics.TIMESTEP) -> dict:
     """Run the scripted grasp on mujoco-warp; returns lift/hold numbers and a recorded trajectory
@@ -112,10 +125,8 @@ def run_grasp(robot: RobotSpec, nworld: int = 1, device: str = "cpu", box_xy=(0.
     record_every = int(round(physics.CONTROL_DT / timestep))
     model = grasp_scene(robot, box_xy, timestep).compile()
     keys = plan(robot, grasp, model, box_xy)
-    qpos0 = model.qpos0.copy()
-    for j, v in robot.home_qpos.items():
-        qpos0[model.joint(j).qposadr[0]] = v
-    act_ids = [model.actuator(n).id for n in robot.actuators]
+    qpos0 = home_qpos0(robot, model)
+    act_ids = actuator_ids(robot, model)
     ctrl = np.zeros(model.nu)
     ctrl[act_ids] = _interp(keys, 0.0)
     sim = WarpSim(model, nworld, steps_per_call=record_every, device=device, qpos0=qpos0,
@@ -151,9 +162,8 @@ def classic_lift(robot: RobotSpec, grasp: dict, box_xy=(0.0, 0.0), model=None) -
     model = model or grasp_scene(robot, box_xy).compile()
     data = mujoco.MjData(model)
     keys = plan(robot, grasp, model, box_xy)
-    for joint, value in robot.home_qpos.items():
-        data.qpos[model.joint(joint).qposadr[0]] = value
-    act_ids = [model.actuator(n).id for n in robot.actuators]
+    data.qpos[:] = home_qpos0(robot, model)
+    act_ids = actuator_ids(robot, model)
     box, t = model.body("box").id, dict(PHASES)
     lowest = np.inf
     for i in range(int(t["hold"] / model.opt.timestep)):
