@@ -10,6 +10,8 @@ Modes per control step (paper-size model unless --tiny):
                 uncacheable function - the "116 ms at 16k" reference in FACTS §7)
   recompute-R   full forward over the receptive field R = layers*(L-1)+1 steps (same function as
                 cached, the honest exact reference)
+  cached-trim   cached, streaming only the ``--objects`` object slots the task has (``num_objects``;
+                the same function: padded slots never reach a real token) — what TrackingReward uses
 Random weights and inputs (latency does not depend on them). Prints one table; runs only on torch
 (no Hydra/MCAP), so it works on a bare GPU machine with ``PYTHONPATH=.``.
 """
@@ -87,7 +89,7 @@ def main():
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     ap.add_argument("--batches", type=int, nargs="+", default=None)
     ap.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"])
-    ap.add_argument("--modes", nargs="+", default=["cached", "recompute-L", "recompute-R"])
+    ap.add_argument("--modes", nargs="+", default=["cached", "cached-trim", "recompute-L", "recompute-R"])
     ap.add_argument("--steps", type=int, default=None)
     ap.add_argument("--objects", type=int, default=5, help="object slots filled per world")
     ap.add_argument("--tiny", action="store_true", help="the tiny preset instead of the paper model")
@@ -115,7 +117,8 @@ def main():
             row = {}
             for mode in args.modes:
                 try:
-                    kw = {"mode": "cached"} if mode == "cached" else {
+                    kw = {"mode": "cached"} if mode == "cached" else \
+                        {"mode": "cached", "num_objects": args.objects} if mode == "cached-trim" else {
                         "mode": "recompute", "history": cfg.context if mode == "recompute-L" else cfg.receptive_field}
                     inc = IncrementalPredictor(base, n, dev, dtype=dtype, **kw)
                     row[mode] = time_steps(inc, n, dev, steps, 1 if not cuda else 3, args.objects)

@@ -114,7 +114,9 @@ class TrackingReward:
         self.env = env
         self.norm, self.scale, self.profile = norm, float(scale), bool(profile)
         self.device = torch.device(env.device)
-        self.inc = IncrementalPredictor(predictor, env.num_envs, self.device, getattr(torch, dtype))
+        # stream only the env's object slots (same function as padding to max_objects, fewer tokens)
+        self.inc = IncrementalPredictor(predictor, env.num_envs, self.device, getattr(torch, dtype),
+                                        num_objects=int(env.object_clouds.shape[1]))
         self.rewarded = torch.as_tensor(env.keypoint_rewarded, dtype=torch.bool, device=self.device)
         self._keep_state(slice(None))
         self.inc.reset(torch.arange(env.num_envs, device=self.device))

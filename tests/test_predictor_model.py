@@ -92,6 +92,21 @@ def test_incremental_equals_batched_across_resets(position, mode):
     assert (out[r_envs, r_step + 1:] - ref[r_envs, r_step + 1:]).abs().max() > 1e-3
 
 
+def test_fewer_streamed_object_slots_is_the_same_function():
+    """num_objects=O (< max_objects=4): 2 fewer tokens per step, same outputs as the padded forward."""
+    m = make()
+    kp, clouds, mask, label = inputs()
+    ref = m(kp, clouds, mask, label)
+    inc = IncrementalPredictor(m, N, "cpu", num_objects=O)
+    assert inc.T == O + 1 < m.cfg.tokens_per_step
+    out = torch.stack([inc.step(kp[:, t], clouds[:, t], mask[:, t], label) for t in range(W)], 1)
+    assert (out - ref).abs().max() < 1e-4
+    with pytest.raises(ConfigError, match="num_objects"):
+        IncrementalPredictor(m, N, "cpu", num_objects=5)
+    with pytest.raises(ConfigError, match="object slots given"):
+        IncrementalPredictor(m, N, "cpu", num_objects=2).step(kp[:, 0], clouds[:, 0], mask[:, 0], label)
+
+
 def test_reset_by_bool_mask_and_bf16():
     m = make()
     kp, clouds, mask, label = inputs()

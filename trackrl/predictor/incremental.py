@@ -12,6 +12,11 @@ T = max_objects + 1 tokens. The result equals :meth:`Predictor.forward` over the
     k_next = inc.step(kp[N,5,3], clouds[N,O,P,3], object_mask[N,O], label[N])   # -> [N,5,3]
 
 A world's label must stay fixed between its resets (its cached tokens were embedded with it).
+
+``num_objects`` (cached mode) streams only that many object slots instead of ``max_objects``: a
+task with one object (grasp_lift) decodes 2 tokens per step instead of 6. This is the same function,
+not an approximation: padded slots are masked as keys in every layer and there is no per-slot
+embedding, so no real token's output ever depends on them (tested against the padded forward).
 ``mode="recompute"`` keeps the last ``history`` inputs instead and reruns the full forward every
 step. With the default ``history`` = the receptive field R = layers*(L-1)+1 it is the same function
 (up to float rounding); ``history=L`` is the released code's sliding window of L steps, a different
@@ -31,7 +36,7 @@ from trackrl.predictor.model import NUM_FINGERTIPS, Predictor
 class IncrementalPredictor:
     def __init__(self, model: Predictor, num_envs: int, device: str | torch.device = "cpu",
                  dtype: torch.dtype = torch.float32, mode: str = "cached", check_labels: bool = True,
-                 history: int | None = None):
+                 history: int | None = None, num_objects: int | None = None):
         if mode not in ("cached", "recompute"):
             raise ConfigError(f"IncrementalPredictor mode={mode!r}; expected 'cached' or 'recompute'")
         self.device = torch.device(device)
@@ -43,7 +48,12 @@ class IncrementalPredictor:
         c = self.model.cfg
         # ring length: L steps of keys/values, or the recomputed input history
         self.L = c.context if mode == "cached" else int(history or c.receptive_field)
-        self.T = c.tokens_per_step
+        # object slots streamed per step (recompute reruns the model's own forward: all of them)
+        self.O = int(num_objects) if num_objects is not None and mode == "cached" else c.max_objects
+        if not 1 <= self.O <= c.max_objects:
+            raise ConfigError(f"IncrementalPredictor num_objects={num_objects}: the model takes "
+                              f"1..{c.max_objects} object slots (max_objects)")
+        self.T = self.O + 1
         n, dev = self.num_envs, self.device
         self.head = 0                                           # ring slot the next step writes
         self.t = torch.zeros(n, dtype=torch.long, device=dev)   # steps since the world's reset
@@ -92,7 +102,13 @@ class IncrementalPredictor:
         if self.check_labels:
             m.check_label(label)
         kp = keypoints.float()
-        clouds, object_mask = m.pad_objects(clouds.float(), object_mask.bool())
+        if clouds.shape[1] > self.O:
+            raise ConfigError(f"step: {clouds.shape[1]} object slots given, this decoder streams "
+                              f"{self.O} (num_objects; the model takes at most {m.cfg.max_objects})")
+        clouds, object_mask = clouds.float(), object_mask.bool()
+        if clouds.shape[1] < self.O:
+            clouds = torch.nn.functional.pad(clouds, (0, 0, 0, 0, 0, self.O - clouds.shape[1]))
+            object_mask = torch.nn.functional.pad(object_mask, (0, self.O - object_mask.shape[1]))
         s = self.head
         self.valid[:, s, :-1] = object_mask
         self.valid[:, s, -1] = True
