@@ -102,13 +102,7 @@ class IncrementalPredictor:
         if self.check_labels:
             m.check_label(label)
         kp = keypoints.float()
-        if clouds.shape[1] > self.O:
-            raise ConfigError(f"step: {clouds.shape[1]} object slots given, this decoder streams "
-                              f"{self.O} (num_objects; the model takes at most {m.cfg.max_objects})")
-        clouds, object_mask = clouds.float(), object_mask.bool()
-        if clouds.shape[1] < self.O:
-            clouds = torch.nn.functional.pad(clouds, (0, 0, 0, 0, 0, self.O - clouds.shape[1]))
-            object_mask = torch.nn.functional.pad(object_mask, (0, self.O - object_mask.shape[1]))
+        clouds, object_mask = m.pad_objects(clouds.float(), object_mask.bool(), self.O)
         s = self.head
         self.valid[:, s, :-1] = object_mask
         self.valid[:, s, -1] = True

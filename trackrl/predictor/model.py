@@ -209,11 +209,12 @@ class Predictor(nn.Module):
             raise ConfigError(f"predictor: goal label(s) {bad} outside the trained vocabulary "
                               f"0..{self.cfg.vocab - 1} (DexYCB object ids 1-21, 0 = none)")
 
-    def pad_objects(self, clouds: torch.Tensor, obj_mask: torch.Tensor):
-        """Pad the object axis (dim -3 of clouds, -1 of mask) to ``max_objects``."""
-        o, m = clouds.shape[-3], self.cfg.max_objects
+    def pad_objects(self, clouds: torch.Tensor, obj_mask: torch.Tensor, slots: int | None = None):
+        """Pad the object axis (dim -3 of clouds, -1 of mask) to ``slots`` (default ``max_objects``)."""
+        o, m = clouds.shape[-3], slots or self.cfg.max_objects
         if o > m:
-            raise ConfigError(f"predictor: {o} objects given, the model takes at most {m} (max_objects)")
+            raise ConfigError(f"predictor: {o} object slots given, at most {m} are streamed "
+                              f"(max_objects {self.cfg.max_objects}; num_objects of the decoder)")
         if o < m:
             clouds = F.pad(clouds, (0, 0, 0, 0, 0, m - o))
             obj_mask = F.pad(obj_mask, (0, m - o), value=False)
