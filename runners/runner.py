@@ -40,6 +40,14 @@ from trackrl.errors import ConfigError, TrackrlError
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
 
 
+class TimeBudgetReached(Exception):
+    """Raised by :class:`CurveLogger` after the iteration that used up ``agent.max_minutes``."""
+
+    def __init__(self, iteration: int) -> None:
+        super().__init__(f"time budget reached after iteration {iteration}")
+        self.iteration = iteration
+
+
 def train_cfg_from(agent: dict, num_envs: int) -> dict:
     """rsl-rl runner dict from the ``agent`` config group (a plain dict; copied, not mutated)."""
     import copy
@@ -50,6 +58,7 @@ def train_cfg_from(agent: dict, num_envs: int) -> dict:
     if minibatch > 0:
         cfg["algorithm"]["num_mini_batches"] = max(1, batch // minibatch)
     cfg.pop("max_iterations", None)
+    cfg.pop("max_minutes", None)
     cfg.pop("init_at_random_ep_len", None)
     return cfg
 
@@ -71,6 +80,21 @@ class CurveLogger(Logger):
 
     curves: list[dict]
     sources: list  # callables returning dicts merged into each row (and TensorBoard's Perf/)
+    deadline: float | None = None  # time.time() after which learning stops (agent.max_minutes)
+
+    def _out_of_time(self) -> bool:
+        # Under torchrun every rank must stop after the same iteration (the update is collective):
+        # rank 0's clock decides, broadcast as a flag.
+        if self.deadline is None:
+            return False
+        late = time.time() >= self.deadline
+        if self.gpu_world_size > 1:
+            import torch.distributed as dist
+
+            flag = torch.tensor([float(late)], device=self.device)
+            dist.broadcast(flag, src=0)
+            late = bool(flag.item())
+        return late
 
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
@@ -106,6 +130,8 @@ class CurveLogger(Logger):
         if row.get("pi_h_share") is not None:
             print(f"[trackrl] env {row['env_steps_per_s']:.0f} world-steps/s; Π_h {row['pi_h_ms_per_step']:.2f} "
                   f"ms per step = {100 * row['pi_h_share']:.1f}% of env step time")
+        if it + 1 < total_it and self._out_of_time():
+            raise TimeBudgetReached(int(it))
 
 
 class TrackrlRunner(OnPolicyRunner):

@@ -32,7 +32,7 @@ from runners import distributed
 from runners.distributed import RankInfo, rank_seed, writer_first
 from runners.export import export_actor_onnx
 from runners.run_artifact import write_run_artifact
-from runners.runner import InstrumentedEnv, TrackrlRunner, latest_checkpoint, train_cfg_from
+from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, latest_checkpoint, train_cfg_from
 from runners.tracking import TrackingReward
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.stage import setup_torch, to_dict
@@ -205,9 +205,18 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
         start = runner.resume(run_dir)
         resumed_from = start - 1
     total = int(agent["max_iterations"])
+    iterations, stopped = max(total, start), None
+    if agent.get("max_minutes") is not None:  # wall-clock budget for the learning iterations
+        runner.logger.deadline = time.time() + 60.0 * float(agent["max_minutes"])
     if total - start > 0:
         try:
             runner.learn(total - start, init_at_random_ep_len=bool(agent.get("init_at_random_ep_len", False)) and start == 0)
+        except TimeBudgetReached as e:  # a clean early end: final checkpoint as rsl-rl's own would be
+            iterations, stopped = e.iteration + 1, f"agent.max_minutes={agent['max_minutes']}"
+            if runner.logger.writer is not None:
+                runner.save(str(run_dir / f"model_{e.iteration}.pt"))
+                runner.logger.stop_logging_writer()
+            print(f"[trackrl] stopped after iteration {e.iteration} ({iterations} of {total}): {stopped}")
         except RuntimeError as e:  # torch refuses e.g. a NaN std: say why if the networks diverged
             bad = [n for n, p in runner.alg.get_policy().named_parameters() if not torch.isfinite(p).all()]
             if bad:
@@ -215,7 +224,6 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                                    f"parameters {bad[:3]} are non-finite (training diverged; try a lower "
                                    f"agent.algorithm.max_learning_rate / robot.max_lr) [{e}]") from e
             raise
-    iterations = max(total, start)
     distributed.shutdown()  # every rank at once (NCCL's teardown is collective); no collectives follow
     if not rank.is_writer:  # rank 0 evaluates and writes the run's files
         if callable(getattr(env, "close", None)):
@@ -238,7 +246,7 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                "agent_steps": iterations * int(agent["num_steps_per_env"]) * env.num_envs * rank.world_size,
                "world_size": rank.world_size,
                "wall_s": time.time() - started, "run_dir": str(run_dir), "onnx": onnx_path.name,
-               "resumed_from": resumed_from, "device": device,
+               "resumed_from": resumed_from, "stopped_early": stopped, "device": device,
                "predictor_artifact": tracking_artifact(reward)}
     config = c
     artifact = write_run_artifact(run_dir / "run.mcap", config=config, upstream=upstream, curves=runner.curves,

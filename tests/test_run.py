@@ -121,6 +121,18 @@ def test_resume_continues_iterations_lr_and_normaliser(overrides, straight, tmp_
     assert float(num / den) < 0.05
 
 
+def test_time_budget_stops_cleanly_and_resume_finishes_the_run(overrides, tmp_path):
+    # agent.max_minutes=0: out of time after the first iteration -> checkpoint, eval, run.mcap as usual
+    run = train(cfg(overrides, "reward=task", "agent.max_iterations=3", "agent.max_minutes=0"), run_dir=tmp_path)
+    assert run.iterations == 1 and [r["iteration"] for r in run.curves] == [0]
+    assert sorted(p.name for p in tmp_path.glob("model_*.pt")) == ["model_0.pt"]
+    summary = next(Artifact(run.artifact, stage="run", schema_version=1).messages("/run/summary"))
+    assert summary["iterations"] == 1 and summary["stopped_early"] == "agent.max_minutes=0"
+    rest = train(cfg(overrides, "reward=task", "agent.max_iterations=3", "resume=true", "eval.steps=0"),
+                 run_dir=tmp_path)
+    assert rest.iterations == 3 and [r["iteration"] for r in rest.curves] == [0, 1, 2]
+
+
 def test_resume_without_checkpoint_is_refused(overrides, tmp_path):
     with pytest.raises(ConfigError, match="no checkpoint"):
         train(cfg(overrides, "resume=true"), run_dir=tmp_path / "empty")

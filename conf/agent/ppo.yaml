@@ -3,6 +3,7 @@
 # the code's [512, 256, 128] is `agent.actor.hidden_dims=[512,256,128]`.
 num_steps_per_env: 10            # horizon
 max_iterations: 1000             # total learning iterations of the run (resume counts from the checkpoint)
+max_minutes: null                # or stop (cleanly: checkpoint, eval, run.mcap) after this many minutes of learning
 save_interval: 50                # checkpoint model_<it>.pt every this many iterations (and at the end)
 check_for_nan: true              # rsl-rl raises on NaN observations/rewards from the env
 init_at_random_ep_len: true      # spread episode phases at the start (rsl-rl learn(init_at_random_ep_len))
