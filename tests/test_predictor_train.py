@@ -74,6 +74,36 @@ def test_resume_continues_to_the_same_step_and_weights(motion, cfg_overrides, tm
         assert torch.allclose(a, b, atol=1e-6), k
 
 
+@pytest.mark.parametrize("select", ["best_val", "last"])
+def test_best_validation_weights_and_patience(motion, cfg_overrides, tmp_path, monkeypatch, select):
+    # scripted validation losses: the best check is epoch 1; patience 2 stops after epoch 3
+    p = pcfg(cfg_overrides, "predictor.train.epochs=10", "predictor.train.patience=2",
+             f"predictor.train.select={select}")
+    scripted, seen = iter([3.0, 1.0, 2.0, 2.5, 0.1, 0.1]), []
+
+    def fake_val(model, *a, **k):
+        seen.append({n: v.clone() for n, v in model.state_dict().items()})
+        return next(scripted)
+
+    monkeypatch.setattr(train_mod, "validation_loss", fake_val)
+    logs = []
+    model, hist, timing = train_mod.train_predictor(p, motion, tmp_path / "s.pt", device=torch.device("cpu"),
+                                                    progress=False, log=logs.append)
+    assert [h["epoch"] for h in hist] == [0, 1, 2, 3] and timing["epochs_run"] == 4   # stopped early
+    assert timing["best_val_loss"] == 1.0 and any("stopping at epoch 3" in s for s in logs)
+    want = seen[1] if select == "best_val" else seen[3]
+    assert timing["selected_epoch"] == (1 if select == "best_val" else 3)
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, want[k]), k
+    assert any(not torch.equal(seen[1][k], seen[3][k]) for k in want)   # the two choices differ
+    # a resume of the stopped run trains no further and returns the same selection
+    again, hist2, timing2 = train_mod.train_predictor(p, motion, tmp_path / "s.pt", device=torch.device("cpu"),
+                                                      progress=False, log=lambda s: None)
+    assert timing2["steps_run"] == 0 and len(hist2) == 4 and timing2["selected_epoch"] == timing["selected_epoch"]
+    for k, v in again.state_dict().items():
+        assert torch.equal(v, want[k]), k
+
+
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(motion, cfg_overrides, tmp_path, monkeypatch):
     p = pcfg(cfg_overrides, "predictor.train.epochs=3")
     real, calls = train_mod.compute_loss, {"n": 0}

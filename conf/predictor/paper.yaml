@@ -15,7 +15,9 @@ model:
   output: delta          # next = input + Δ | absolute (code)
 train:
   epochs: 2000           # code: 2000 (an epoch = every training position scored once)
-  checkpoint_every: 100  # epochs between checkpoints / validation losses (epochs are short)
+  checkpoint_every: 50   # epochs between checkpoints / validation losses (epochs are short)
+  select: best_val       # best_val: return the weights of the best validation check | last
+  patience: 500          # stop after this many epochs without a better validation loss (null: never)
   batch_size: 64         # code: 64
   window: 128            # steps per training window (>= receptive field layers*(L-1)+1 = 91)
   lr: 1.0e-4             # code: AdamW 1e-4, wd 0.01

@@ -95,12 +95,21 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, total, warm, float(tc["min_lr_ratio"])))
     epoch, step, history = 0, 0, []
+    # Model selection: a 19 M-parameter model overfits a small data set (the synthetic default: best
+    # validation loss near epoch 200 of 2000, then rising 7x), so the weights of the best validation
+    # check are kept and returned (``select: best_val``); ``patience`` ends training once that many
+    # epochs passed without a new best.
+    select = str(tc.get("select", "best_val"))
+    if select not in ("best_val", "last"):
+        raise ConfigError(f"predictor.train.select={select!r}; expected best_val or last")
+    patience = tc.get("patience")
+    best = None  # {"epoch", "val_loss", "state"}: the best validation check so far
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, map_location=device, weights_only=False)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optim"])
         sched.load_state_dict(ck["sched"])
-        epoch, step, history = ck["epoch"], ck["step"], ck["history"]
+        epoch, step, history, best = ck["epoch"], ck["step"], ck["history"], ck.get("best")
         log(f"[predictor] resumed from {ckpt_path}: epoch {epoch}, step {step}")
     writer = None
     if tb_dir is not None:
@@ -119,7 +128,9 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     every = max(1, int(tc.get("checkpoint_every", 1)))
     aug = dict(rotate_z=float(tc["rotate_z"]), translate_xy=float(tc["translate_xy"]),
                cloud_noise=float(tc["cloud_noise"]), random_distractors=int(tc["random_distractors"]))
-    while epoch < int(tc["epochs"]):
+    done = (patience is not None and best is not None and bool(history)
+            and history[-1]["epoch"] - best["epoch"] >= int(patience))   # a resumed run that had stopped
+    while epoch < int(tc["epochs"]) and not done:
         model.train()
         gen = torch.Generator(device=device).manual_seed(int(tc["seed"]) * 100003 + epoch)
         order = torch.randperm(windows.shape[0], generator=torch.Generator().manual_seed(
@@ -159,12 +170,21 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
             entry["val_loss"] = validation_loss(model, data, val_windows, window, r, tc["loss"],
                                                 int(pcfg["eval"]["batch_size"]), autocast)
         history.append(entry)
+        if "val_loss" in entry and (best is None or entry["val_loss"] < best["val_loss"]):
+            best = {"epoch": entry["epoch"], "val_loss": entry["val_loss"],
+                    "state": {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}}
+        stop = (patience is not None and best is not None and "val_loss" in entry
+                and entry["epoch"] - best["epoch"] >= int(patience))
         if writer is not None:
             for k in ("train_loss", "val_loss"):
                 if k in entry:
                     writer.add_scalar(f"epoch/{k}", entry[k], step)
-        if keep:  # small data sets make short epochs: checkpoint every `checkpoint_every` epochs
-            save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history)
+        if keep or stop:  # small data sets make short epochs: checkpoint every `checkpoint_every` epochs
+            save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history, best)
+        if stop:
+            log(f"[predictor] no better validation loss for {patience} epochs (best {best['val_loss']:.4g} at "
+                f"epoch {best['epoch']}): stopping at epoch {epoch - 1}")
+            break
     if bar is not None:
         bar.close()
     if writer is not None:
@@ -172,7 +192,13 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     dt = time.perf_counter() - t0
     timing = {"train_seconds": dt, "steps_run": steps_run, "total_steps": step,
               "steps_per_second": steps_run / dt if dt > 0 else 0.0, "device": str(device),
-              "window": window, "windows": int(windows.shape[0])}
+              "window": window, "windows": int(windows.shape[0]), "epochs_run": epoch,
+              "select": select, "selected_epoch": epoch - 1,
+              "best_val_loss": None if best is None else best["val_loss"]}
+    if select == "best_val" and best is not None:
+        model.load_state_dict(best["state"])
+        timing["selected_epoch"] = best["epoch"]
+        log(f"[predictor] weights of epoch {best['epoch']} (best validation loss {best['val_loss']:.4g})")
     return model.eval(), history, timing
 
 
@@ -191,12 +217,12 @@ def validation_loss(model, data, windows, window, r, kind, bs, autocast) -> floa
     return tot / max(n, 1.0)
 
 
-def save_checkpoint(path: Path, model, opt, sched, epoch, step, history) -> None:
+def save_checkpoint(path: Path, model, opt, sched, epoch, step, history, best=None) -> None:
     """Atomic: a kill mid-write leaves the previous checkpoint intact."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     torch.save({"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
-                "epoch": epoch, "step": step, "history": history}, tmp)
+                "epoch": epoch, "step": step, "history": history, "best": best}, tmp)
     os.replace(tmp, path)
 
 
