@@ -92,11 +92,11 @@ class TrackingReward:
     """Reward-manager term ``{func: runners.tracking:TrackingReward, weight, params}``.
 
     params: ``artifact`` (path of the stage-2 predictor MCAP; filled in by the runner), ``norm``,
-    ``scale``, ``dtype`` (predictor compute dtype), ``profile``.
+    ``scale``, ``dtype`` (predictor compute dtype; ``auto``: bfloat16 on CUDA, float32 on CPU), ``profile``.
     """
 
     def __init__(self, env, artifact: str | None = None, norm: str = "l2sq", scale: float = 1.0,
-                 dtype: str = "float32", profile: bool = False, predictor=None) -> None:
+                 dtype: str = "auto", profile: bool = False, predictor=None) -> None:
         from trackrl.predictor.incremental import IncrementalPredictor
 
         if norm not in NORMS:
@@ -114,6 +114,10 @@ class TrackingReward:
         self.env = env
         self.norm, self.scale, self.profile = norm, float(scale), bool(profile)
         self.device = torch.device(env.device)
+        if dtype == "auto":  # bf16 weights/activations where they pay (CUDA); outputs stay float32
+            dtype = "bfloat16" if self.device.type == "cuda" else "float32"
+        if dtype not in ("float32", "bfloat16", "float16"):
+            raise ConfigError(f"reward track.params.dtype={dtype!r}; expected auto, float32 or bfloat16")
         # stream only the env's object slots (same function as padding to max_objects, fewer tokens)
         self.inc = IncrementalPredictor(predictor, env.num_envs, self.device, getattr(torch, dtype),
                                         num_objects=int(env.object_clouds.shape[1]))

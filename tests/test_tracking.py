@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 
@@ -117,3 +119,19 @@ def test_predictor_for_another_layout_or_vocabulary_is_refused():
         check_predictor_fits({}, env, "p", layout=["wrist", "index", "middle", "ring", "little"])
     with pytest.raises(ConfigError, match="norm"):
         TrackingReward(env, predictor=build_model(TINY), norm="l3")
+
+
+def test_compute_dtype_auto_is_float32_on_cpu_and_bf16_stays_close():
+    env = StateEnv()
+    assert TrackingReward(env, predictor=build_model(TINY)).inc.dtype == torch.float32   # auto on CPU
+    with pytest.raises(ConfigError, match="dtype"):
+        TrackingReward(env, predictor=build_model(TINY), dtype="int8")
+    torch.manual_seed(0)
+    model = build_model(TINY)
+    for p in model.parameters():  # random weights: the output head starts at zero (prediction = input)
+        p.data.normal_(0, 0.2)
+    f32 = TrackingReward(env, predictor=model, dtype="float32")
+    b16 = TrackingReward(env, predictor=copy.deepcopy(model), dtype="bfloat16")  # casts its own copy
+    assert b16.inc.dtype == torch.bfloat16
+    diff = (f32._predict() - b16._predict()).abs().max().item()
+    assert 0 < diff < 5e-3, diff   # bf16 rounds (a difference exists) but stays within millimetres
