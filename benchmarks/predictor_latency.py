@@ -128,19 +128,20 @@ def main():
                 if cuda:
                     torch.cuda.empty_cache()
             sp = row.get("recompute-L", float("nan")) / row.get("cached", float("nan"))
-            print(f"{n:7d} {dt:>5s} " + "".join(f"{row[m]:16.2f}" for m in args.modes) + f"{sp:15.1f}x",
-                  flush=True)
+            sp_txt = f"{sp:14.1f}x" if sp == sp else f"{'-':>15s}"   # needs both cached and recompute-L
+            print(f"{n:7d} {dt:>5s} " + "".join(f"{row[m]:16.2f}" for m in args.modes) + sp_txt, flush=True)
     if args.profile:
         from torch.profiler import ProfilerActivity, profile
 
         dtype = torch.bfloat16 if args.dtypes[0] == "bf16" else torch.float32
-        inc = IncrementalPredictor(base, batches[0], dev, dtype=dtype)
+        trim = args.objects if "cached-trim" in args.modes else None   # profile what the RL loop runs
+        inc = IncrementalPredictor(base, batches[0], dev, dtype=dtype, num_objects=trim)
         time_steps(inc, batches[0], dev, 2, 2, args.objects)
         acts = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if cuda else [])
         with profile(activities=acts) as prof:
             time_steps(inc, batches[0], dev, 3, 0, args.objects)
         key = "self_cuda_time_total" if cuda else "self_cpu_time_total"
-        print(f"profile: cached step, batch {batches[0]}, {args.dtypes[0]} (3 steps)")
+        print(f"profile: cached step, batch {batches[0]}, {args.dtypes[0]}, object slots {trim or cfg.max_objects} (3 steps)")
         print(prof.key_averages().table(sort_by=key, row_limit=14, max_name_column_width=60))
         del inc
     if args.train:
