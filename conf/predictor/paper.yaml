@@ -26,8 +26,9 @@ train:
   min_lr_ratio: 0.05     # cosine decays to lr * this
   grad_clip: 1.0
   loss: mse              # mse | l1 (code)
-  input_noise: 0.003     # σ (metres) on input keypoints; the paper gives no value (code: 0.05);
-                         # 0.003 beat 0 and 0.01 in benchmarks/predictor_noise_ablation.py (tiny)
+  input_noise: 0.001     # σ (metres) on input keypoints; the paper gives no value (code: 0.05). A
+                         # linear predictor trained on 3 mm noise loses to constant velocity on clean
+                         # inputs, on 1 mm it keeps its lead (benchmarks/predictor_linear_baseline.py)
   cloud_noise: 0.0       # σ (metres) on cloud points (code: 0.01)
   random_distractors: 0  # up to this many static random objects per window (code: 2)
   rotate_z: 0.3          # rad, uniform ± about z through the objects' centroid
