@@ -104,6 +104,27 @@ def test_best_validation_weights_and_patience(motion, cfg_overrides, tmp_path, m
         assert torch.equal(v, want[k]), k
 
 
+def test_linear_baseline_is_exact_on_a_linear_recurrence():
+    from trackrl.predictor.evaluate import fit_linear_ar, linear_ar_predict
+    # x_{t+1} = x_t + 1.6 (x_t - x_{t-1}) - 0.64 (x_{t-1} - x_{t-2}): a second-order recurrence (damped
+    # motion plus a drift) that the 7-weight model represents exactly; constant velocity does not
+    gen = torch.Generator().manual_seed(0)
+    seqs = []
+    for _ in range(6):
+        x = [torch.randn(5, 3, generator=gen) * 0.1 for _ in range(3)]
+        for _ in range(30):
+            x.append(x[-1] + 1.6 * (x[-1] - x[-2]) - 0.64 * (x[-2] - x[-3]))
+        seqs.append(torch.stack(x))
+    w = fit_linear_ar(seqs)
+    assert w.shape == (7,)
+    kp = torch.stack(seqs)[:, :-1]                                    # windows [B, W, 5, 3]
+    pred, target = linear_ar_predict(kp, w), torch.stack(seqs)[:, 1:]
+    assert (pred - target)[:, 7:].abs().max() < 1e-3 * target.abs().max()   # exact once 8 steps exist
+    cv = 2 * kp[:, 7:] - kp[:, 6:-1]
+    assert (cv - target[:, 7:]).abs().max() > 10 * (pred - target)[:, 7:].abs().max()
+    assert fit_linear_ar([s[:5] for s in seqs]) is None                # nothing long enough to fit
+
+
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(motion, cfg_overrides, tmp_path, monkeypatch):
     p = pcfg(cfg_overrides, "predictor.train.epochs=3")
     real, calls = train_mod.compute_loss, {"n": 0}
@@ -130,8 +151,9 @@ def test_stage_job_artifact_cache_and_decoder(cfg_overrides, human_motion_artifa
     assert art.meta.upstream == {"human_motion": human_motion_artifact.digest}
     m = metrics(art)
     one = m["eval"]["one_step_mm"]
-    assert set(one) >= {"model", "constant_position", "constant_velocity"} and len(one["model"]) == 5
-    assert "constant_velocity" in m["table"] and "H=5" in m["table"]
+    assert set(one) >= {"model", "constant_position", "constant_velocity", "linear_ar"} and len(one["model"]) == 5
+    assert "constant_velocity" in m["table"] and "linear_ar" in m["table"] and "H=5" in m["table"]
+    assert len(m["eval"]["linear_ar_weights"]) == 7
     assert (art.path.parent / "predictor_eval.png").stat().st_size > 1000
     assert art.topics().get("/predictor/rollouts", 0) > 0
     again = []

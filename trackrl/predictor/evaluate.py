@@ -1,7 +1,10 @@
 """Validation metrics of Π_h, in millimetres per fingertip, against two baselines on the same steps.
 
 * one-step error: ‖k̂_{t+1} − k_{t+1}‖ for every validation step t ≥ 1 that has a target, next to
-  constant position (k̂ = k_t) and constant velocity (k̂ = 2k_t − k_{t−1});
+  constant position (k̂ = k_t), constant velocity (k̂ = 2k_t − k_{t−1}) and a linear autoregressive
+  predictor fitted on the training split (:func:`fit_linear_ar`: k̂ = k_t + Σ_j w_j (k_{t−j} − k_t),
+  j = 1..7, seven weights shared by all fingertips and axes) — what a 7-number model gets, so a
+  transformer that loses to it is undertrained, overfit or trained on too much input noise;
 * closed-loop drift: from starts t0 (every ``stride`` steps) the model is fed the true stream up
   to t0 and then its own predictions; the error at step H (5, 10, 20) after t0, next to the
   baselines extrapolated from t0. Rollouts run through :class:`IncrementalPredictor`, the decoder
@@ -18,22 +21,56 @@ from trackrl.predictor.incremental import IncrementalPredictor
 from trackrl.predictor.model import Predictor
 
 FINGERS = ("thumb", "index", "middle", "ring", "little")
-METHODS = ("model", "constant_position", "constant_velocity")
+METHODS = ("model", "constant_position", "constant_velocity")   # one-step and drift
+LINEAR = "linear_ar"                                              # one-step only
+LINEAR_LAGS = 8
+
+
+def fit_linear_ar(seqs: list[torch.Tensor], lags: int = LINEAR_LAGS, sigma: float = 0.0, copies: int = 1,
+                  gen: torch.Generator | None = None) -> torch.Tensor | None:
+    """Least-squares weights [lags-1] of k̂_{t+1} = k_t + Σ_j w_j (k_{t−j} − k_t) over sequences
+    [T, 5, 3] (inputs optionally noised with σ, ``copies`` noisy passes); None if none is long enough."""
+    feats, targets = [], []
+    for _ in range(copies):
+        for x in seqs:
+            x = x.double()
+            if len(x) <= lags:
+                continue
+            xn = x + sigma * torch.randn(x.shape, generator=gen, dtype=x.dtype, device=x.device) if sigma > 0 else x
+            past = torch.stack([xn[lags - k:len(x) - k] for k in range(1, lags + 1)], dim=-1)  # [T', 5, 3, lags]
+            feats.append((past[..., 1:] - past[..., :1]).reshape(-1, lags - 1))
+            targets.append((x[lags:] - past[..., 0]).reshape(-1, 1))
+    if not feats:
+        return None
+    a, b = torch.cat(feats).cpu(), torch.cat(targets).cpu()
+    return torch.linalg.lstsq(a, b, driver="gelsd").solution.view(-1).float()
+
+
+def linear_ar_predict(kp: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """Next keypoints for every position of windows kp [B, W, 5, 3]; before a window's first step the
+    stream is taken as standing still (its first frame repeated)."""
+    lags = w.numel() + 1
+    pos = torch.arange(kp.shape[1], device=kp.device)
+    idx = (pos[:, None] - torch.arange(1, lags, device=kp.device)[None]).clamp_min(0)   # [W, lags-1]
+    past = kp[:, idx]                                                                  # [B, W, lags-1, 5, 3]
+    return kp + ((past - kp[:, :, None]) * w.to(kp)[None, None, :, None, None]).sum(2)
 
 
 @torch.no_grad()
 def one_step_errors(model: Predictor, data: MotionData, seqs: torch.Tensor, window: int,
-                    batch_size: int = 256) -> dict:
+                    batch_size: int = 256, linear_w: torch.Tensor | None = None) -> dict:
     r = model.cfg.receptive_field
     windows = tile_windows(data, seqs, window, r)
     dev = data.fingertips.device
-    sums = {k: torch.zeros(5, device=dev) for k in METHODS}
+    names = METHODS + ((LINEAR,) if linear_w is not None else ())
+    sums = {k: torch.zeros(5, device=dev) for k in names}
     count = 0
     for i in range(0, windows.shape[0], batch_size):
         b = gather(data, windows[i:i + batch_size].to(dev), window, r)
         pred = model(b.kp, b.clouds, b.obj_mask, b.label, timestep=b.timestep)
         m = b.score & b.has_prev
-        for k, p in zip(METHODS, (pred, b.kp, 2 * b.kp - b.prev)):
+        preds = (pred, b.kp, 2 * b.kp - b.prev) + ((linear_ar_predict(b.kp, linear_w),) if linear_w is not None else ())
+        for k, p in zip(names, preds):
             sums[k] += (p - b.target).norm(dim=-1)[m].sum(0)
         count += int(m.sum())
     return {k: (v / max(count, 1) * 1000).tolist() for k, v in sums.items()} | {"steps": count}
@@ -84,8 +121,11 @@ def evaluate(model: Predictor, data: MotionData, ecfg: dict, window: int) -> dic
     val = data.sequences(1)
     if val.numel() == 0:
         return {"split": "val", "sequences": 0}
+    train = [data.fingertips[int(data.seq_start[s]):int(data.seq_start[s + 1])] for s in data.sequences(0).tolist()]
+    linear_w = fit_linear_ar(train)
     return {"split": "val", "sequences": int(val.numel()),
-            "one_step_mm": one_step_errors(model, data, val, window, int(ecfg.get("batch_size", 256))),
+            "one_step_mm": one_step_errors(model, data, val, window, int(ecfg.get("batch_size", 256)), linear_w),
+            "linear_ar_weights": None if linear_w is None else linear_w.tolist(),
             "drift_mm": drift_errors(model, data, val, list(ecfg["horizons"]), int(ecfg.get("stride", 2)))}
 
 
@@ -95,8 +135,9 @@ def format_table(metrics: dict) -> str:
     one = metrics["one_step_mm"]
     lines = [f"one-step error on {metrics['sequences']} validation sequences ({one['steps']} steps), mm",
              f"{'':20s}" + "".join(f"{f:>8s}" for f in FINGERS) + f"{'mean':>8s}"]
-    for k in METHODS:
-        lines.append(f"{k:20s}" + "".join(f"{v:8.2f}" for v in one[k]) + f"{np.mean(one[k]):8.2f}")
+    for k in METHODS + (LINEAR,):
+        if k in one:
+            lines.append(f"{k:20s}" + "".join(f"{v:8.2f}" for v in one[k]) + f"{np.mean(one[k]):8.2f}")
     d = metrics["drift_mm"]
     if d["horizons"]:
         hs = list(d["horizons"])
@@ -119,8 +160,10 @@ def plot(metrics: dict, path, title: str = "") -> None:
     if metrics.get("sequences"):
         one = metrics["one_step_mm"]
         x = np.arange(6)
-        for i, k in enumerate(METHODS):
-            a.bar(x + (i - 1) * 0.27, list(one[k]) + [np.mean(one[k])], 0.27, label=k)
+        shown = [k for k in METHODS + (LINEAR,) if k in one]
+        width = 0.8 / len(shown)
+        for i, k in enumerate(shown):
+            a.bar(x + (i - (len(shown) - 1) / 2) * width, list(one[k]) + [np.mean(one[k])], width, label=k)
         a.set_xticks(x, list(FINGERS) + ["mean"])
         a.set_ylabel("one-step error (mm)")
         a.legend()
