@@ -117,7 +117,7 @@ class TrackingReward:
         if dtype == "auto":  # bf16 weights/activations where they pay (CUDA); outputs stay float32
             dtype = "bfloat16" if self.device.type == "cuda" else "float32"
         if dtype not in ("float32", "bfloat16", "float16"):
-            raise ConfigError(f"reward track.params.dtype={dtype!r}; expected auto, float32 or bfloat16")
+            raise ConfigError(f"reward track.params.dtype={dtype!r}; expected auto, float32, bfloat16 or float16")
         # stream only the env's object slots (same function as padding to max_objects, fewer tokens)
         self.inc = IncrementalPredictor(predictor, env.num_envs, self.device, getattr(torch, dtype),
                                         num_objects=int(env.object_clouds.shape[1]))

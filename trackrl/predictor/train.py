@@ -104,6 +104,9 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
         raise ConfigError(f"predictor.train.select={select!r}; expected best_val or last")
     patience = tc.get("patience")
     best = None  # {"epoch", "val_loss", "state"}: the best validation check so far
+
+    def out_of_patience(last_epoch: int) -> bool:
+        return patience is not None and best is not None and last_epoch - best["epoch"] >= int(patience)
     if resume and ckpt_path.is_file():
         ck = torch.load(ckpt_path, map_location=device, weights_only=False)
         model.load_state_dict(ck["model"])
@@ -128,8 +131,7 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     every = max(1, int(tc.get("checkpoint_every", 1)))
     aug = dict(rotate_z=float(tc["rotate_z"]), translate_xy=float(tc["translate_xy"]),
                cloud_noise=float(tc["cloud_noise"]), random_distractors=int(tc["random_distractors"]))
-    done = (patience is not None and best is not None and bool(history)
-            and history[-1]["epoch"] - best["epoch"] >= int(patience))   # a resumed run that had stopped
+    done = bool(history) and out_of_patience(history[-1]["epoch"])   # a resumed run that had stopped
     while epoch < int(tc["epochs"]) and not done:
         model.train()
         gen = torch.Generator(device=device).manual_seed(int(tc["seed"]) * 100003 + epoch)
@@ -173,8 +175,7 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
         if "val_loss" in entry and (best is None or entry["val_loss"] < best["val_loss"]):
             best = {"epoch": entry["epoch"], "val_loss": entry["val_loss"],
                     "state": {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}}
-        stop = (patience is not None and best is not None and "val_loss" in entry
-                and entry["epoch"] - best["epoch"] >= int(patience))
+        stop = "val_loss" in entry and out_of_patience(entry["epoch"])
         if writer is not None:
             for k in ("train_loss", "val_loss"):
                 if k in entry:
