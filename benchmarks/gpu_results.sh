@@ -4,6 +4,8 @@
 #   (which also compile warp's kernels) -> env speed table -> PPO reward=ours (profiled) -> reward=dense.
 #
 #   bash benchmarks/gpu_results.sh RESULTS_DIR [MINUTES_PER_PPO_RUN] [NUM_ENVS]
+#   SWEEP=1 SKIP_ENV_SPEED=1 bash benchmarks/gpu_results.sh ...   # stage 2 as benchmarks/predictor_sweep.sh
+#                                                                 # (its `base` run is the default); no env table
 #
 # Everything goes to RESULTS_DIR: progress.log (one line per phase, with times), one log per phase,
 # predictor_metrics.json, and the PPO run folders (run.mcap with the per-iteration curves).
@@ -32,7 +34,11 @@ log "gpu: $(cat "$res/gpu.txt")"
 phase stage1 python -m data_pipeline || { log "stage 1 failed: stop"; exit 1; }
 
 # Stage 2 (paper preset, the default) in the background; CUDA smoke runs of stage 3 beside it.
-phase predictor python -m trackrl.predictor.train device=cuda progress=false &
+if [ "${SWEEP:-0}" = 1 ]; then
+    phase predictor bash benchmarks/predictor_sweep.sh "$res/sweep" &
+else
+    phase predictor python -m trackrl.predictor.train device=cuda progress=false &
+fi
 pred=$!
 phase smoke_dense python -m trackrl.run scale=smoke reward=dense device=cuda num_envs=256 \
     hydra.run.dir="$res/smoke-dense"
@@ -42,6 +48,10 @@ phase warm_kernels python benchmarks/env_speed.py --device cuda --num-envs 64 --
     --tasks grasp_lift,cabinet --robots allegro,xhand,svh
 wait $pred
 pred_rc=$?
+if [ "${SWEEP:-0}" = 1 ]; then   # the PPO run needs the default (`base`) predictor, not every variant
+    grep -q "^== base (rc=0)" "$res/sweep/summary.txt" 2>/dev/null && pred_rc=0 || pred_rc=1
+fi
+if [ "${SWEEP:-0}" != 1 ]; then  # (the sweep writes its own summary.txt)
 python - "$res" <<'PY' >> "$res/progress.log" 2>&1
 import glob, json, os, shutil, sys
 from trackrl.artifacts import Artifact
@@ -56,11 +66,14 @@ if os.path.exists(png):
     shutil.copy(png, sys.argv[1])
 print(metrics.get("table", ""), "\ntiming:", metrics.get("timing"))
 PY
+fi
 
-phase env_speed python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
-    --tasks grasp_lift --robots allegro,xhand,svh
-phase env_speed_cabinet python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
-    --tasks cabinet --robots allegro
+if [ "${SKIP_ENV_SPEED:-0}" != 1 ]; then
+    phase env_speed python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
+        --tasks grasp_lift --robots allegro,xhand,svh
+    phase env_speed_cabinet python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
+        --tasks cabinet --robots allegro
+fi
 
 if [ "$pred_rc" = 0 ]; then
     phase ppo_ours python -m trackrl.run scale=gpu reward=ours profile=true num_envs="$worlds" \
