@@ -16,7 +16,7 @@ terms:
       artifact: null   # filled by runners.train
       norm: l2sq       # l2sq (paper: squared L2 over rewarded tips) | l1mean (released code: mean |·|)
       scale: 1.0
-      dtype: auto      # Π_h compute dtype: auto (bfloat16 on CUDA: 2.4x faster at 16k worlds, 0.14 mm from
+      dtype: auto      # Π_h compute dtype: auto (bfloat16 on CUDA: 2.4x faster at 16k worlds, 0.10-0.16 mm from
                        # float32 on the tiny model; float32 on CPU) | float32 | bfloat16
   energy_arm: {func: "envs.rewards:joint_speed_l1", weight: -0.003, params: {part: arm}}
   energy_hand: {func: "envs.rewards:joint_speed_l1", weight: -0.0003, params: {part: hand}}
