@@ -151,13 +151,14 @@ def test_writer_first_and_launch_time_under_real_torchrun(tmp_path):
                 time.sleep(1.0)
                 open(marker, "w").write("built")
             seen = os.path.exists(marker)
-        print(f"RANK {info.rank} {stamp} {seen}", flush=True)
+        # one file per rank: the two ranks' stdout share one pipe and may interleave mid-line
+        open(f"{marker}.rank{info.rank}", "w").write(f"RANK {info.rank} {stamp} {seen}")
     """))
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": ROOT}
     p = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
                         str(script), str(tmp_path / "marker")], env=env, capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr[-2000:]
-    rows = sorted(line.split()[1:] for line in p.stdout.splitlines() if line.startswith("RANK"))
+    rows = sorted(f.read_text().split()[1:] for f in tmp_path.glob("marker.rank*"))
     assert [r[0] for r in rows] == ["0", "1"] and rows[0][1] == rows[1][1]
     assert rows[0][2] == rows[1][2] == "True"                        # rank 1 saw rank 0's file on entering
 
