@@ -114,7 +114,7 @@ class TrackEnv(VecEnv):
                                          self.task.cloud_local.shape[2], 3, device=self.device)
         self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
         self._log = {f"Episode/{k}": torch.tensor(0.0, device=self.device) for k in
-                     ("success", "fail_off_table", "fail_timeout", "nonfinite_resets", "length")}
+                     ("success", "fail_off_table", "fail_timeout", "length")}
         self.reset_all()
         self.rewards = RewardManager(self, c["reward"])
         self._log.update({f"Episode_Reward/{n}": torch.tensor(0.0, device=self.device)
@@ -317,12 +317,24 @@ class TrackEnv(VecEnv):
         terminated = self.task.success | (self.task.failure > 0) | bad
         dones = terminated | time_out
         ids = dones.nonzero(as_tuple=False).flatten()
-        if len(ids):
+        # Episode/* outcome keys only on steps where episodes ended: rsl-rl's logger averages each
+        # key over the steps that carry it, so a stale value repeated on other steps would bias it.
+        log = {"Episode/nonfinite_resets": bad.sum().float(), **self._step_metrics()}
+        ended = len(ids) > 0
+        if ended:
             self._episode_log(ids, bad, time_out & ~terminated)
-        self._log["Episode/nonfinite_resets"] = bad.sum().float()
-        self._reset(ids)
-        extras = {"time_outs": time_out & ~terminated, "log": dict(self._log)}
+        self._reset(ids)  # also fills the ended episodes' Episode_Reward/* sums into self._log
+        if ended:
+            log.update(self._log)
+        extras = {"time_outs": time_out & ~terminated, "log": log}
         return self.get_observations(), rew, dones, extras
+
+    def _step_metrics(self) -> dict[str, torch.Tensor]:
+        """Per-step means over all worlds (``Metrics/*``): what a learning curve shows before any
+        episode succeeds — how close the hand gets (closest rewarded fingertip to the target, m)."""
+        t = self.task
+        closest = t.fingertip_dist[:, self.keypoint_rewarded].min(dim=-1).values
+        return {"Metrics/closest_fingertip_m": closest.mean(), "Metrics/lifted": t.lifted.float().mean()}
 
     def _bad_worlds(self) -> torch.Tensor:
         finite = torch.isfinite(self.qpos).all(1) & torch.isfinite(self.qvel).all(1)

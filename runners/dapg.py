@@ -21,9 +21,9 @@ behaviour-cloning term on demo pairs, the demos' "advantage" decaying with the i
 
 (λ0 = 1.0 — hand_dapg uses 1e-2 —, λ1 = 0.95; FACTS §3). rsl-rl's PPO advantages are normalised to
 unit std, the scale mjrl's demo advantage is relative to. Joint optimisation without copying
-``PPO.update``: for every minibatch rsl-rl calls ``optimizer.zero_grad()`` right before
-``loss.backward()``; :class:`DAPGPPO` wraps that call so it also back-propagates the BC term of a
-fresh demo minibatch. The gradients add up, rsl-rl's clipping and step act on the sum.
+``PPO.update``: the BC term of a fresh demo minibatch is one of :class:`~runners.ppo.CappedLrPPO`'s
+``extra_losses`` (back-propagated from the optimiser's wrapped ``zero_grad``, right before rsl-rl's
+``loss.backward()``); the gradients add up, rsl-rl's clipping and step act on the sum.
 Optional BC warm start (``warmstart_epochs`` > 0): the actor's normaliser sees the demo observations,
 then the actor is fitted to the demos alone before RL. k and the demos' digest go into checkpoints /
 run.mcap (``upstream.retargeted``).
@@ -152,9 +152,8 @@ class DAPGPPO(CappedLrPPO):
         self.bc_iteration = 0
         self.demo_obs = self.demo_actions = None
         self.upstream: dict = {}
-        self._bc_active, self._bc_stats = False, []
-        self._zero_grad = self.optimizer.zero_grad
-        self.optimizer.zero_grad = self._zero_grad_then_bc     # the joint-loss hook (module docstring)
+        self._bc_stats: list[float] = []
+        self.extra_losses["bc_weighted"] = self._bc_term       # after "bounds", which reads this minibatch's means
 
     @staticmethod
     def construct_algorithm(obs, env, cfg, device):
@@ -197,13 +196,13 @@ class DAPGPPO(CappedLrPPO):
         self.actor(self.demo_obs[idx], stochastic_output=True)
         return -self.actor.get_output_log_prob(self.demo_actions[idx]).mean()
 
-    def _zero_grad_then_bc(self, set_to_none: bool = True) -> None:
-        self._zero_grad(set_to_none=set_to_none)
-        if self._bc_active:
-            w = bc_weight(self.bc_iteration, self.lambda0, self.lambda1)
-            loss = self.bc_loss()
-            (w * loss).backward()
-            self._bc_stats.append(float(loss.detach()))
+    def _bc_term(self) -> torch.Tensor | None:
+        """w_k * BC loss on a fresh demo minibatch (None without demos or with λ0 = 0)."""
+        if self.demo_actions is None or self.lambda0 <= 0:
+            return None
+        loss = self.bc_loss()
+        self._bc_stats.append(float(loss.detach()))
+        return bc_weight(self.bc_iteration, self.lambda0, self.lambda1) * loss
 
     def warm_start(self) -> None:
         """Fit the actor to the demos alone (after showing its normaliser the demo observations)."""
@@ -219,11 +218,8 @@ class DAPGPPO(CappedLrPPO):
 
     # ----------------------------------------------------------- update
     def update(self) -> dict[str, float]:
-        self._bc_active, self._bc_stats = self.demo_actions is not None and self.lambda0 > 0, []
-        try:
-            losses = super().update()
-        finally:
-            self._bc_active = False
+        self._bc_stats = []
+        losses = super().update()
         losses["bc"] = float(np.mean(self._bc_stats)) if self._bc_stats else 0.0
         losses["bc_weight"] = bc_weight(self.bc_iteration, self.lambda0, self.lambda1)
         self.bc_iteration += 1

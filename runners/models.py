@@ -26,7 +26,7 @@ import torch.nn as nn
 from tensordict import TensorDict
 
 from rsl_rl.models import MLPModel
-from rsl_rl.modules import HiddenState
+from rsl_rl.modules import EmpiricalNormalization, HiddenState
 from rsl_rl.utils import resolve_nn_activation
 
 
@@ -67,6 +67,7 @@ class PointNetMLPModel(MLPModel):
         cloud_groups: list[str] | tuple[str, ...] = ("cloud",),
         num_points: int = 100,
         pointnet_dims: list[int] | tuple[int, ...] = (64, 64, 64),
+        value_normalization: bool = False,
     ) -> None:
         self.cloud_groups_cfg = list(cloud_groups)
         self.num_points = int(num_points)
@@ -84,6 +85,18 @@ class PointNetMLPModel(MLPModel):
                          distribution_cfg)
         self.encoders = nn.ModuleDict({g: PointNetEncoder(self.num_points, pointnet_dims, activation)
                                        for g in self.obs_groups_cloud})
+        # Value normalisation (critic): the MLP learns returns in units of their running std
+        # (rl_games' normalize_value, as the released code trains); forward() hands PPO values in
+        # reward units unless ``output_normalized`` is set — by runners.ppo for its update only.
+        self.value_normalizer = EmpiricalNormalization(output_dim) if value_normalization else None
+        self.output_normalized = False
+
+    def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None,
+                stochastic_output: bool = False) -> torch.Tensor:
+        out = super().forward(obs, masks, hidden_state, stochastic_output)
+        if self.value_normalizer is not None and not self.output_normalized:
+            return self.value_normalizer.inverse(out)
+        return out
 
     def _get_obs_dim(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str) -> tuple[list[str], int]:
         """Split the set's groups into 1-D groups (returned, for MLPModel) and cloud groups (stored)."""

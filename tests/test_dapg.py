@@ -76,12 +76,12 @@ def test_zero_grad_hook_adds_exactly_the_weighted_bc_gradient(env_and_runner):
     _, _, runner = env_and_runner
     alg = runner.alg
     params = [p for p in alg.actor.parameters() if p.requires_grad]
-    alg._bc_active = True
+    alg._in_update = True      # as during CappedLrPPO.update
     try:
         torch.manual_seed(1)
         alg.optimizer.zero_grad()
     finally:
-        alg._bc_active = False
+        alg._in_update = False
     hooked = [p.grad.clone() for p in params]
     alg.optimizer.zero_grad()
     assert all(p.grad is None for p in params)          # inactive outside update(): plain zero_grad

@@ -16,7 +16,8 @@ from trackrl.stage import compose, to_dict
 SMALL = ["predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32",
          "predictor.model.pointnet=[16,32]", "predictor.train.window=16", "predictor.train.batch_size=8",
          "predictor.train.warmup_steps=10", "predictor.train.lr=3e-3", "predictor.eval.stride=6",
-         "predictor.eval.horizons=[2,5]", "predictor.train.checkpoint_every=1", "progress=false",
+         "predictor.eval.horizons=[2,5]", "predictor.eval.guidance.horizons=[5]",
+         "predictor.eval.guidance.hold_steps=5", "predictor.train.checkpoint_every=1", "progress=false",
          "device=cpu"]
 
 

@@ -18,7 +18,8 @@ torch.set_num_threads(1)
 SMALL_PREDICTOR = ["predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32",
                    "predictor.model.pointnet=[16,32]", "predictor.train.window=16",
                    "predictor.train.batch_size=8", "predictor.train.warmup_steps=10", "predictor.train.epochs=2",
-                   "predictor.eval.stride=6", "predictor.eval.horizons=[2,5]"]
+                   "predictor.eval.stride=6", "predictor.eval.horizons=[2,5]",
+                   "predictor.eval.guidance.horizons=[5]", "predictor.eval.guidance.hold_steps=5"]
 SMALL_RUN = ["num_envs=4", "episode_length=20", "agent.num_steps_per_env=4", "agent.minibatch_size=16",
              "agent.save_interval=1", "agent.algorithm.num_learning_epochs=2", "agent.actor.hidden_dims=[32,32]",
              "agent.critic.hidden_dims=[32,32]", "eval.steps=3", "device=cpu"]

@@ -1,5 +1,5 @@
 # rsl-rl 5.5.1 OnPolicyRunner + PPO (runners/runner.py turns this into the runner's dict).
-# Values: the released code's PPO (FACTS §1). Paper policy: MLP 4 x 128 on [proprio, PointNet(cloud)];
+# Values: the released code's PPO (hgaurav2k/trackr cfg/train/*PPO*.yaml, algo/ppo/ppo.py). Paper policy: MLP 4 x 128 on [proprio, PointNet(cloud)];
 # the code's [512, 256, 128] is `agent.actor.hidden_dims=[512,256,128]`.
 num_steps_per_env: 10            # horizon
 max_iterations: 1000             # total learning iterations of the run (resume counts from the checkpoint)
@@ -32,6 +32,7 @@ critic:
   cloud_groups: [cloud]
   num_points: 100
   pointnet_dims: [64, 64, 64]
+  value_normalization: true      # learn returns / running std (released code: rl_games normalize_value)
 algorithm:
   class_name: runners.ppo:CappedLrPPO
   learning_rate: 1.0e-4          # initial; adapted on KL
@@ -48,4 +49,5 @@ algorithm:
   entropy_coef: 0.0
   max_grad_norm: 1.0
   optimizer: adam
-  normalize_advantage_per_mini_batch: false
+  normalize_advantage_per_mini_batch: false   # advantages normalised over the whole batch
+  bounds_loss_coef: 0.0          # released code: 1e-4 (keeps action means inside [-1.1, 1.1])

@@ -30,7 +30,8 @@ train:
                          # linear predictor trained on 3 mm noise loses to constant velocity on clean
                          # inputs, on 1 mm it keeps its lead (benchmarks/predictor_linear_baseline.py)
   cloud_noise: 0.0       # σ (metres) on cloud points (code: 0.01)
-  random_distractors: 0  # up to this many static random objects per window (code: 2)
+  random_distractors: 0  # up to this many static random objects per window
+  object_subsample: null # keep the goal object + U{0..N} of the scene's others per window (code: 2); null: all
   rotate_z: 0.3          # rad, uniform ± about z through the objects' centroid
   translate_xy: 0.05     # metres, uniform ± in the table plane
   bf16: true             # autocast on CUDA
@@ -40,3 +41,14 @@ eval:
   stride: 2              # rollout start every this many steps of each validation sequence
   batch_size: 256        # windows per evaluation forward
   viz_sequences: 3       # validation sequences drawn on /predictor/rollouts
+  guidance:              # trackrl/predictor/guidance.py: robot-like histories, closed loop to the grasp
+    horizons: [10, 20, 40]   # closed-loop steps before the human's grasp frame
+    offsets_mm: [20, 50]     # constant fingertip offsets of the history
+    lags: [0.5]              # the hand at this fraction of the human's speed
+    lift_steps: 10           # steps after the grasp frame for "rises with the object"
+    lift_mm: 10.0            # goal object this much above its first height: the grasp frame
+    reach_mm: 30.0           # fingertips within this of the object's surface: "reached"
+    rise_mm: 20.0            # object rises at least this after the grasp: scored for "rise"
+    window: false            # also score the released code's sliding window of L steps (recomputed)
+    hold_steps: 300          # static hold after each clip: Π_h's drift past its training horizon
+    seed: 0

@@ -18,3 +18,4 @@ train:
   warmup_steps: 50
 eval:
   stride: 4
+  guidance: {hold_steps: 100}

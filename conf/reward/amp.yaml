@@ -5,7 +5,7 @@
 # D is trained once per PPO iteration by runners.amp:AMPPPO (selected by `algorithm`, merged over
 # agent.algorithm by runners/train.py). Values: FACTS §3 (MLP [1024, 512] ReLU, wd 1e-4, GP 10).
 method: amp
-scale: 1.0
+scale: 0.1          # every term x this before PPO: as reward=task (the sparse task terms; amp_dense: as dense)
 task_terms: ${task.task_terms}
 terms:
   amp:

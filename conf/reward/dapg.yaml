@@ -9,7 +9,7 @@ defaults:
   - /retarget_ik@algorithm.demos.ik: default
   - _self_
 method: dapg
-scale: 1.0
+scale: 0.1          # every term x this before PPO: as reward=task (the sparse task terms; dapg_dense: as dense)
 task_terms: ${task.task_terms}
 terms:
   energy_arm: {func: "envs.rewards:joint_speed_l1", weight: -0.003, params: {part: arm}}

@@ -4,3 +4,4 @@ defaults:
   - _self_
 method: dapg_dense
 task_terms: ${task.dense_terms}
+scale: 0.01          # as reward=dense

@@ -7,7 +7,7 @@ defaults:
 predictor:
   model: {context: 4, hidden: 32, pointnet: [16, 32]}
   train: {window: 16, batch_size: 8, warmup_steps: 10, epochs: 2}
-  eval: {stride: 6, horizons: [2, 5]}
+  eval: {stride: 6, horizons: [2, 5], guidance: {horizons: [5], hold_steps: 5}}
 num_envs: 4
 episode_length: 20
 agent:

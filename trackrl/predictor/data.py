@@ -57,6 +57,7 @@ class MotionData:
     points: torch.Tensor        # [M, P, 3]
     fps: float
     source: str
+    seq_target: torch.Tensor | None = None   # [S] object slot of the goal (grasped) object
 
     @property
     def lengths(self) -> torch.Tensor:
@@ -68,7 +69,7 @@ class MotionData:
     def to(self, device) -> "MotionData":
         return replace(self, **{k: getattr(self, k).to(device) for k in
                                 ("fingertips", "object_pos", "object_quat", "seq_start", "seq_rows",
-                                 "seq_goal", "seq_split", "points")})
+                                 "seq_goal", "seq_split", "points") + (("seq_target",) if self.seq_target is not None else ())})
 
 
 def open_motion(path_or_artifact) -> Artifact:
@@ -116,9 +117,11 @@ def load_motion(path_or_artifact) -> MotionData:
     fps = float(((art.meta.config or {}).get("preprocess") or {}).get("fps", 20.0))
     f32 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float32))  # noqa: E731
     i64 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.int64))  # noqa: E731
+    # the goal object's slot: its id among the scene's (the first match; slot 0 if it is absent)
+    target = (ids == m["seq_goal"].astype(np.int64)[:, None]).argmax(1) if ids.size else np.zeros(s, np.int64)
     return MotionData(f32(m["fingertips"]), f32(m["object_pos"]), f32(m["object_quat"]), i64(start),
                       i64(rows), i64(m["seq_goal"]), i64(m["seq_split"]), f32(o["points"]), fps,
-                      str(art.path))
+                      str(art.path), i64(target))
 
 
 def check_trainable(data: MotionData, context: int) -> torch.Tensor:
@@ -165,6 +168,7 @@ class Batch:
     timestep: torch.Tensor   # [B, W] step index in the sequence
     score: torch.Tensor      # [B, W] positions that count (target exists, full stream history)
     has_prev: torch.Tensor   # [B, W]
+    target_slot: torch.Tensor | None = None   # [B] object slot of the goal object
 
 
 def clouds_at(data: MotionData, frames: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
@@ -189,13 +193,17 @@ def gather(data: MotionData, windows: torch.Tensor, window: int, receptive: int)
         kp=data.fingertips[frame], target=data.fingertips[base + torch.minimum(pos + 1, n - 1)],
         prev=data.fingertips[base + (pos - 1).clamp(0, None).minimum(n - 1)], clouds=clouds_at(data, frame, rows),
         obj_mask=(rows >= 0)[:, None].expand(-1, window, -1).clone(), label=data.seq_goal[seq],
-        timestep=pos, score=score, has_prev=(pos >= 1) & (pos + 1 < n))
+        timestep=pos, score=score, has_prev=(pos >= 1) & (pos + 1 < n),
+        target_slot=None if data.seq_target is None else data.seq_target[seq])
 
 
 def augment(b: Batch, data: MotionData, gen: torch.Generator, *, rotate_z: float, translate_xy: float,
-            cloud_noise: float, random_distractors: int) -> Batch:
-    """Scene-consistent random rotation about z + table-plane shift, distractors, cloud noise."""
+            cloud_noise: float, random_distractors: int, object_subsample: int | None = None) -> Batch:
+    """Scene-consistent random rotation about z + table-plane shift, object subsampling,
+    distractors, cloud noise."""
     bs, dev = b.kp.shape[0], b.kp.device
+    if object_subsample is not None:
+        b = _subsample_objects(b, gen, int(object_subsample))
     if random_distractors > 0:
         b = _add_distractors(b, data, gen, random_distractors)
     u = lambda *s: torch.rand(*s, generator=gen, device=dev)  # noqa: E731
@@ -219,6 +227,23 @@ def augment(b: Batch, data: MotionData, gen: torch.Generator, *, rotate_z: float
     if cloud_noise > 0:
         clouds = clouds + cloud_noise * torch.randn(clouds.shape, generator=gen, device=dev)
     return replace(b, kp=tf(b.kp), target=tf(b.target), prev=tf(b.prev), clouds=clouds)
+
+
+def _subsample_objects(b: Batch, gen: torch.Generator, max_others: int) -> Batch:
+    """Keep the goal object and a uniform 0..``max_others`` of the scene's other objects per window
+    (the released code: the target plus 0-2 random others); the rest become padding."""
+    if b.target_slot is None:
+        raise ConfigError("predictor.train.object_subsample needs the goal object's slot (seq_target)")
+    bs, w, k = b.obj_mask.shape
+    dev = b.kp.device
+    real = b.obj_mask[:, 0]
+    r = torch.rand(bs, k, generator=gen, device=dev)
+    is_target = torch.arange(k, device=dev)[None] == b.target_slot[:, None]
+    r = torch.where(is_target, torch.full_like(r, -1.0), torch.where(real, r, torch.full_like(r, 2.0)))
+    rank = r.argsort(1).argsort(1)                                         # 0 = the target
+    want = torch.randint(0, max_others + 1, (bs,), generator=gen, device=dev)
+    keep = (rank <= want[:, None]) & real
+    return replace(b, obj_mask=b.obj_mask & keep[:, None])
 
 
 def _add_distractors(b: Batch, data: MotionData, gen: torch.Generator, max_n: int) -> Batch:

@@ -118,15 +118,19 @@ def drift_errors(model: Predictor, data: MotionData, seqs: torch.Tensor, horizon
 
 
 def evaluate(model: Predictor, data: MotionData, ecfg: dict, window: int) -> dict:
+    from trackrl.predictor.guidance import guidance_eval
+
     val = data.sequences(1)
     if val.numel() == 0:
         return {"split": "val", "sequences": 0}
     train = [data.fingertips[int(data.seq_start[s]):int(data.seq_start[s + 1])] for s in data.sequences(0).tolist()]
     linear_w = fit_linear_ar(train)
+    guide = ecfg.get("guidance")
     return {"split": "val", "sequences": int(val.numel()),
             "one_step_mm": one_step_errors(model, data, val, window, int(ecfg.get("batch_size", 256)), linear_w),
             "linear_ar_weights": None if linear_w is None else linear_w.tolist(),
-            "drift_mm": drift_errors(model, data, val, list(ecfg["horizons"]), int(ecfg.get("stride", 2)))}
+            "drift_mm": drift_errors(model, data, val, list(ecfg["horizons"]), int(ecfg.get("stride", 2))),
+            **({"guidance": guidance_eval(model, data, val, guide)} if guide else {})}
 
 
 def format_table(metrics: dict) -> str:
@@ -147,6 +151,10 @@ def format_table(metrics: dict) -> str:
             lines.append(f"{k:20s}" + "".join(f"{np.mean(d['horizons'][h][k]):8.2f}" for h in hs))
     else:
         lines.append("closed-loop drift: no validation sequence is long enough")
+    if metrics.get("guidance"):
+        from trackrl.predictor.guidance import format_guidance
+
+        lines.append(format_guidance(metrics["guidance"]))
     return "\n".join(lines)
 
 

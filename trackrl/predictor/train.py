@@ -130,7 +130,8 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     noise = float(tc["input_noise"])
     every = max(1, int(tc.get("checkpoint_every", 1)))
     aug = dict(rotate_z=float(tc["rotate_z"]), translate_xy=float(tc["translate_xy"]),
-               cloud_noise=float(tc["cloud_noise"]), random_distractors=int(tc["random_distractors"]))
+               cloud_noise=float(tc["cloud_noise"]), random_distractors=int(tc["random_distractors"]),
+               object_subsample=tc["object_subsample"])
     done = bool(history) and out_of_patience(history[-1]["epoch"])   # a resumed run that had stopped
     while epoch < int(tc["epochs"]) and not done:
         model.train()
