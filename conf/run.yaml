@@ -2,7 +2,7 @@
 #   python -m trackrl.run                                  # grasp_lift x allegro, reward=ours, paper Π_h
 #   python -m trackrl.run scale=demo                       # embedded CPU demo: tiny Π_h, 8 worlds, few iterations
 #   python -m trackrl.run scale=gpu reward=dense           # 16k worlds on CUDA
-#   python -m trackrl.run resume=true hydra.run.dir=<run folder>     # continue a killed run
+#   python -m trackrl.run hydra.run.dir=<run folder>       # continue a stopped run (resume: auto), same config
 #   python -m trackrl.run -m reward=ours,dense,task seed=0,1,2       # one folder per job
 # The source/preprocess/predictor groups are the ones of conf/predictor_train.yaml: the same cache
 # keys find (or build) the same stage-1/2 artifacts.
@@ -23,7 +23,9 @@ device: auto             # auto (cuda if available, else cpu) | cpu | cuda | cud
 seed: 0
 num_envs: 64
 episode_length: 600      # control steps (30 s at 20 Hz)
-resume: false            # true: continue from the newest model_<it>.pt in the run folder (hydra.run.dir)
+resume: auto             # auto: continue this config's newest model_<it>.pt in the run folder, skip a finished run
+                         # (a requeued Slurm job, a relaunched sweep); true: continue the newest checkpoint whatever
+                         # its config; false: start at iteration 0 (runners/resume.py)
 profile: false           # true: time env.step and Π_h with CUDA-synchronised timers (Perf/pi_h_share)
 eval:
   steps: 100             # deterministic rollout after training, recorded in run.mcap (0: none)

@@ -11,7 +11,8 @@ Pieces (all rsl-rl mechanisms, no fork of PPO or of the runner loop):
   log (r_track, Π_h error in mm) to ``extras["log"]``, measures end-to-end env-steps/s and, with
   ``profile=true``, the share of step time spent in Π_h.
 
-Resume: ``resume=true`` loads the newest ``model_<it>.pt`` in the run folder (actor, critic with
+Resume (``resume=true``, or ``auto`` when they are this config's: :mod:`runners.resume`) loads the
+newest ``model_<it>.pt`` in the run folder (written atomically; actor, critic with
 their observation normalisers, optimiser, learning rate, curves, RNG) and runs iterations
 ``it+1 .. max_iterations-1``, so an interrupted run ends with the same iteration count as a straight
 one. rsl-rl's own ``learn`` would restart at ``it`` (repeating it); we set the counter to ``it+1``.
@@ -35,6 +36,7 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
+from trackrl import preempt
 from trackrl.errors import ConfigError, TrackrlError
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
@@ -132,6 +134,8 @@ class CurveLogger(Logger):
                   f"ms per step = {100 * row['pi_h_share']:.1f}% of env step time")
         if it + 1 < total_it and self._out_of_time():
             raise TimeBudgetReached(int(it))
+        if it + 1 < total_it:  # a stop signal (trackrl.preempt) after the last iteration changes nothing
+            preempt.check("iteration", int(it), self.gpu_world_size, self.device)
 
 
 class TrackrlRunner(OnPolicyRunner):
@@ -148,6 +152,7 @@ class TrackrlRunner(OnPolicyRunner):
         # rsl-rl writes TensorBoard and checkpoints only while logger.writer exists: none off rank 0
         logger.disable_logs = logger.disable_logs or not self.is_writer
         self.logger = logger
+        self.checkpoint_infos: dict = {}  # stored in every checkpoint's infos (e.g. the run config)
 
     @property
     def curves(self) -> list[dict]:
@@ -156,12 +161,20 @@ class TrackrlRunner(OnPolicyRunner):
     def save(self, path: str, infos: dict | None = None) -> None:
         if not self.is_writer:
             return
-        infos = dict(infos or {})
+        infos = {**self.checkpoint_infos, **(infos or {})}
         infos["curves"] = list(self.curves)
         infos["torch_rng"] = torch.get_rng_state()
         if torch.cuda.is_available() and str(self.device).startswith("cuda"):
             infos["cuda_rng"] = torch.cuda.get_rng_state(torch.device(self.device))
-        super().save(path, infos)
+        # rsl-rl's save, written to a temporary name and renamed: a job killed mid-write (a scheduler's
+        # SIGKILL after its grace time) leaves the previous checkpoint as the newest, not a torn file
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = infos
+        tmp = f"{path}.{os.getpid()}.tmp"   # not model_<it>.pt: latest_checkpoint() skips it
+        torch.save(saved, tmp)
+        os.replace(tmp, path)
+        self.logger.save_model(path, self.current_learning_iteration)
 
     def resume(self, run_dir: str | os.PathLike) -> int:
         """Load the newest checkpoint in ``run_dir``; returns the first iteration still to run."""

@@ -7,8 +7,10 @@ Order of work:
    to the term's params; its digest becomes the run's upstream.
 2. Build the env (``envs.env``) on ``device``; wrap it in :class:`~runners.runner.InstrumentedEnv`.
 3. Build :class:`~runners.runner.TrackrlRunner` (rsl-rl OnPolicyRunner + PPO with the per-robot lr
-   cap) with TensorBoard logs and ``model_<it>.pt`` checkpoints in the run folder; ``resume=true``
-   loads the newest checkpoint there; learn up to ``agent.max_iterations``.
+   cap) with TensorBoard logs and ``model_<it>.pt`` checkpoints in the run folder; ``resume``
+   (:mod:`runners.resume`; ``auto``: when they are this config's) loads the newest checkpoint there,
+   and a run that already finished there is not trained again; learn up to ``agent.max_iterations``.
+   A stop signal (:mod:`trackrl.preempt`) ends learning after the current iteration with a checkpoint.
 4. Roll the deterministic policy out for ``eval.steps`` steps, export the actor to ONNX, write
    ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
 
@@ -28,12 +30,13 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from runners import distributed
+from runners import distributed, resume
 from runners.distributed import RankInfo, rank_seed, writer_first
 from runners.export import export_actor_onnx
 from runners.run_artifact import write_run_artifact
-from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, latest_checkpoint, train_cfg_from
+from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, train_cfg_from
 from runners.tracking import TrackingReward
+from trackrl import preempt
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.stage import setup_torch, to_dict
 
@@ -160,6 +163,25 @@ def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingRewa
     return arrays, summary
 
 
+def _final_checkpoint(runner: TrackrlRunner, run_dir: Path, iteration: int) -> None:
+    """Checkpoint of an early stop, as rsl-rl's own at the end of ``learn`` (rank 0 alone writes)."""
+    if runner.logger.writer is not None:
+        runner.save(str(run_dir / f"model_{iteration}.pt"))
+        runner.logger.stop_logging_writer()
+
+
+def _finished(artifact: Path, run_dir: Path, rank: RankInfo) -> RunResult:
+    """The result of a run that already finished in ``run_dir`` (resume=auto: not trained again)."""
+    done = resume.finished_run(artifact)
+    s = done["summary"]
+    print(f"[trackrl] {run_dir} holds this run, finished ({s['iterations']} iterations): nothing to train")
+    onnx = run_dir / str(s.get("onnx") or "policy.onnx")
+    return RunResult(run_dir=run_dir, artifact=artifact if rank.is_writer else None,
+                     onnx=onnx if rank.is_writer and onnx.exists() else None, iterations=int(s["iterations"]),
+                     learning_rate=float(s["learning_rate"]), curves=done["curves"], eval=done["eval"] or {},
+                     resumed_from=s.get("resumed_from"))
+
+
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
     ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None)."""
@@ -172,9 +194,9 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     if rank.distributed and device.startswith("cuda"):  # a bare "cuda" tensor is this rank's GPU, not GPU 0
         torch.cuda.set_device(device)
     setup_torch(device)
-    if c.get("resume", False) and latest_checkpoint(run_dir) is None:   # before any expensive work
-        raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
-                          f"hydra.run.dir to the folder of the run to continue, or resume=false")
+    plan = resume.plan(c.get("resume", False), run_dir, c)   # before any expensive work
+    if plan.finished is not None:
+        return _finished(plan.finished, run_dir, rank)
 
     reward = env_reward_cfg(c["reward"])
     # ranks != 0 enter after rank 0 found/built stages 1-2 and its env: they only read the cache
@@ -200,8 +222,9 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                                writer=rank.is_writer)
     upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
     runner.logger.sources.append(ienv.perf)
+    runner.checkpoint_infos["config"] = c   # what resume=auto matches a relaunch against
     start, resumed_from = 0, None
-    if c.get("resume", False):
+    if plan.checkpoint:
         start = runner.resume(run_dir)
         resumed_from = start - 1
     total = int(agent["max_iterations"])
@@ -213,10 +236,12 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
             runner.learn(total - start, init_at_random_ep_len=bool(agent.get("init_at_random_ep_len", False)) and start == 0)
         except TimeBudgetReached as e:  # a clean early end: final checkpoint as rsl-rl's own would be
             iterations, stopped = e.iteration + 1, f"agent.max_minutes={agent['max_minutes']}"
-            if runner.logger.writer is not None:
-                runner.save(str(run_dir / f"model_{e.iteration}.pt"))
-                runner.logger.stop_logging_writer()
+            _final_checkpoint(runner, run_dir, e.iteration)
             print(f"[trackrl] stopped after iteration {e.iteration} ({iterations} of {total}): {stopped}")
+        except preempt.StopRequested as e:  # a stop signal: checkpoint, no run.mcap; the relaunch resumes
+            _final_checkpoint(runner, run_dir, e.iteration)
+            distributed.shutdown()
+            raise
         except RuntimeError as e:  # torch refuses e.g. a NaN std: say why if the networks diverged
             bad = [n for n, p in runner.alg.get_policy().named_parameters() if not torch.isfinite(p).all()]
             if bad:

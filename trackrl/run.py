@@ -3,12 +3,14 @@
     python -m trackrl.run                                   # grasp_lift x allegro, reward=ours
     python -m trackrl.run scale=demo                        # the embedded CPU demo (few worlds/iterations)
     python -m trackrl.run scale=gpu device=cuda reward=dense
-    python -m trackrl.run resume=true hydra.run.dir=<run folder>        # continue a killed run
+    python -m trackrl.run hydra.run.dir=<run folder>                    # continue a stopped run (resume: auto)
     python -m trackrl.run -m reward=ours,dense,task seed=0,1,2          # one folder per job
     torchrun --nproc_per_node=2 -m trackrl.run device=cuda scale=gpu    # 2 GPUs (runners.distributed)
 
 Each run folder holds rsl-rl's TensorBoard logs, checkpoints ``model_<it>.pt``, ``policy.onnx`` and
-``run.mcap`` (schema: :mod:`runners.run_artifact`). The work is :func:`runners.train.train`.
+``run.mcap`` (schema: :mod:`runners.run_artifact`). The work is :func:`runners.train.train`. A stop
+signal (preemption, a time limit: :mod:`trackrl.preempt`) ends it after the current iteration with a
+checkpoint, and launched again in its folder it continues (``resume: auto``, :mod:`runners.resume`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import hydra
 from omegaconf import DictConfig
 
 import runners.distributed  # noqa: F401  (registers the ${launch_time:} resolver of hydra.run.dir)
+from trackrl import preempt
 from trackrl.stage import CONF_DIR, user_errors
 
 
@@ -26,7 +29,7 @@ def main(cfg: DictConfig) -> None:
 
     from runners.train import train
 
-    with user_errors():
+    with preempt.stop_on_signals(), user_errors():   # a stop signal: checkpoint, exit (trackrl.preempt)
         result = train(cfg, run_dir=HydraConfig.get().runtime.output_dir)
         if result.artifact is None:  # a torchrun rank != 0: rank 0 wrote the files
             return

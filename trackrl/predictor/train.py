@@ -9,8 +9,10 @@ keypoints only, scene-consistent augmentation, AdamW with linear warmup + cosine
 clipping, bf16 autocast on CUDA. A checkpoint is written after every ``checkpoint_every`` epochs
 (and the last) next to the artifact, with the validation loss;
 ``resume=true`` continues from it (same data order: each epoch's shuffle and augmentation are
-seeded by (seed, epoch)). A non-finite loss stops the job with one message and leaves the last
-good checkpoint in place. TensorBoard scalars go to the Hydra run folder.
+seeded by (seed, epoch)). A stop signal (:mod:`trackrl.preempt`: preemption, a time limit) ends the
+job after the current epoch with its checkpoint; launched again, it continues. A non-finite loss
+stops the job with one message and leaves the last good checkpoint in place. TensorBoard scalars go
+to the Hydra run folder.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
+from trackrl import preempt
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.predictor.data import (MotionData, augment, check_trainable, gather,
                                     normalization_stats, tile_windows)
@@ -186,6 +189,13 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
             log(f"[predictor] no better validation loss for {patience} epochs (best {best['val_loss']:.4g} at "
                 f"epoch {best['epoch']}): stopping at epoch {epoch - 1}")
             break
+        if epoch < int(tc["epochs"]) and preempt.received():  # a stop signal: leave at this epoch's end,
+            if not keep:                                         # resumable from its checkpoint
+                save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history, best)
+            for closing in (bar, writer):
+                if closing is not None:
+                    closing.close()
+            preempt.check("epoch", epoch - 1)
     if bar is not None:
         bar.close()
     if writer is not None:
@@ -234,7 +244,7 @@ def _hydra_main():
 
     @hydra.main(config_path=str(CONF_DIR), config_name="predictor_train", version_base="1.3")
     def main(cfg):
-        with user_errors():
+        with preempt.stop_on_signals(), user_errors():
             from trackrl.predictor.artifact import predictor_artifact
             predictor_artifact(cfg, tb_dir=_hydra_run_dir())
 

@@ -1,0 +1,116 @@
+"""``resume`` (conf/run.yaml): whether a run continues the checkpoint found in its folder.
+
+``resume: auto`` (the default) lets a relaunched job — Slurm requeueing it after preemption or a
+time limit (:mod:`trackrl.preempt`), or a sweep launched again with ``hydra.sweep.dir=<its folder>``
+— carry on where it stopped, without anyone typing ``resume=true``. In the run folder:
+
+* ``run.mcap`` of the same config: the run is finished; it is not trained again (``train()``
+  returns the finished run's numbers);
+* checkpoints ``model_<it>.pt`` written with the same config: continue from the newest;
+* neither: start at iteration 0.
+
+"The same config" is the resolved run config except :data:`FREE_KEYS`, which do not change what is
+trained; checkpoints carry the config they were written with in ``infos["config"]``. A folder
+holding a run of another config is refused with the keys that differ, before any work starts.
+``resume: true`` continues the newest checkpoint whatever config wrote it (e.g. to raise
+``agent.max_iterations`` of a finished run) and refuses a folder without one; ``false`` starts at 0.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from runners.runner import latest_checkpoint
+from trackrl.errors import ArtifactError, ConfigError
+
+FREE_KEYS = ("resume", "force", "progress", "profile")   # how a run is launched, not what it trains
+_MISSING = object()
+
+
+@dataclass(frozen=True)
+class ResumePlan:
+    checkpoint: bool            # load the newest model_<it>.pt of the run folder
+    finished: Path | None       # this run's run.mcap: nothing left to train
+
+
+def comparable(config: dict) -> dict:
+    """The part of a run config that must match for a checkpoint to be continued (JSON-normalised,
+    as run.mcap stores it)."""
+    c = copy.deepcopy(dict(config or {}))
+    for key in FREE_KEYS:
+        c.pop(key, None)
+    return json.loads(json.dumps(c))
+
+
+def differences(a, b, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ between two nested dicts."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for k in sorted(set(a) | set(b), key=str):
+            out += differences(a.get(k, _MISSING), b.get(k, _MISSING), f"{prefix}{k}.")
+        return out
+    return [] if a == b else [prefix.rstrip(".") or "<whole config>"]
+
+
+def _refuse_other_config(mine: dict, theirs, what: str) -> None:
+    if theirs is None:
+        raise ConfigError(f"resume=auto: {what} records no config (written by an older trackrl), so it "
+                          f"cannot be matched to this run; resume=true continues it with this config, "
+                          f"resume=false starts over in this folder, or choose another hydra.run.dir")
+    diff = differences(mine, comparable(theirs))
+    if diff:
+        shown = ", ".join(diff[:6]) + (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
+        raise ConfigError(f"resume=auto: {what} belongs to another config (differs in {shown}); "
+                          f"resume=true continues it with this config, resume=false starts over in "
+                          f"this folder, or choose another hydra.run.dir")
+
+
+def plan(mode, run_dir: Path, config: dict) -> ResumePlan:
+    """What ``resume=<mode>`` does in ``run_dir`` for ``config`` (see the module docstring)."""
+    if mode is False:
+        return ResumePlan(checkpoint=False, finished=None)
+    if mode is True:
+        if latest_checkpoint(run_dir) is None:
+            raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
+                              f"hydra.run.dir to the folder of the run to continue, or resume=false")
+        return ResumePlan(checkpoint=True, finished=None)
+    if mode != "auto":
+        raise ConfigError(f"resume={mode!r}: expected auto, true or false")
+    mine = comparable(config)
+    artifact = run_dir / "run.mcap"
+    if artifact.exists():
+        from runners.run_artifact import SCHEMA_VERSION, STAGE
+        from trackrl.artifacts import Artifact
+
+        _refuse_other_config(mine, Artifact(artifact, stage=STAGE, schema_version=SCHEMA_VERSION).meta.config,
+                             f"{artifact} (a finished run)")
+        return ResumePlan(checkpoint=False, finished=artifact)
+    found = latest_checkpoint(run_dir)
+    if found is None:
+        return ResumePlan(checkpoint=False, finished=None)
+    import torch
+
+    path = found[0]
+    try:
+        infos = torch.load(path, map_location="cpu", weights_only=False).get("infos") or {}
+    except Exception as e:  # truncated or not a torch file: say which, not a pickle traceback
+        raise ArtifactError(f"{path}: unreadable checkpoint ({type(e).__name__}: {e}); remove it to "
+                            f"resume from the one before") from None
+    _refuse_other_config(mine, infos.get("config"), str(path))
+    return ResumePlan(checkpoint=True, finished=None)
+
+
+def finished_run(artifact: Path) -> dict:
+    """A finished run's numbers from its run.mcap: ``summary``, ``curves``, ``eval``."""
+    from runners.run_artifact import ITERATION_TOPIC, SCHEMA_VERSION, STAGE
+    from trackrl.artifacts import Artifact
+
+    art = Artifact(artifact, stage=STAGE, schema_version=SCHEMA_VERSION)
+    summary = next(iter(art.messages("/run/summary")), None)
+    if summary is None:
+        raise ArtifactError(f"{artifact}: no /run/summary message")
+    return {"summary": summary, "curves": sorted(art.messages(ITERATION_TOPIC), key=lambda r: r["iteration"]),
+            "eval": next(iter(art.messages("/eval/summary")), {})}

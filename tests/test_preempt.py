@@ -1,0 +1,104 @@
+"""Preemption-safe runs (trackrl/preempt.py, runners/resume.py), in process on CPU.
+
+A stop signal mid-training ends a PPO run after its current iteration with a checkpoint and exit
+status 128 + signal; launched again with the same config in the same folder (resume: auto, the
+default) it continues to the full iteration count; launched once more it does not train again. A
+folder holding another config's run is refused. Stage 2 stops after its current epoch the same way.
+The signal goes through the real handler: the process signals itself from inside the env step.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+import torch
+
+from runners.runner import InstrumentedEnv
+from runners.train import train
+from trackrl import preempt
+from trackrl.errors import ConfigError
+from trackrl.predictor import train as predictor_train
+from trackrl.predictor.data import load_motion
+from trackrl.stage import compose, to_dict
+
+torch.set_num_threads(1)
+RUN = ["scale=smoke", "reward=task", "agent.max_iterations=5", "eval.steps=2", "device=cpu"]
+
+
+def _files(folder):
+    return {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+
+
+def _signal_during_step(monkeypatch, step: int, signum: int) -> None:
+    real, calls = InstrumentedEnv.step, {"n": 0}
+
+    def step_then_signal(self, actions):
+        calls["n"] += 1
+        if calls["n"] == step:
+            os.kill(os.getpid(), signum)
+        return real(self, actions)
+    monkeypatch.setattr(InstrumentedEnv, "step", step_then_signal)
+
+
+def test_sigterm_checkpoints_then_relaunches_resume_and_a_finished_run_is_not_trained_again(monkeypatch, tmp_path):
+    steps = to_dict(compose("run", RUN))["agent"]["num_steps_per_env"]
+    _signal_during_step(monkeypatch, steps + 2, signal.SIGTERM)           # in iteration 1 of 0..4
+    with pytest.raises(SystemExit) as stop:
+        with preempt.stop_on_signals():
+            train(compose("run", RUN), run_dir=tmp_path)
+    assert stop.value.code == 128 + signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL             # handlers restored
+    assert sorted(p.name for p in tmp_path.glob("model_*.pt")) == ["model_0.pt", "model_1.pt"]
+    assert not (tmp_path / "run.mcap").exists() and not list(tmp_path.glob("*.tmp"))
+    monkeypatch.undo()
+
+    with pytest.raises(ConfigError, match=r"another config \(differs in seed\)"):
+        train(compose("run", RUN + ["seed=1"]), run_dir=tmp_path)          # refused before any work
+
+    done = train(compose("run", RUN), run_dir=tmp_path)                    # relaunch: no resume=true typed
+    assert done.resumed_from == 1 and done.iterations == 5
+    assert [r["iteration"] for r in done.curves] == [0, 1, 2, 3, 4]        # one continuous curve
+    assert [r["agent_steps"] for r in done.curves] == [(i + 1) * steps * 4 for i in range(5)]
+    assert done.artifact.exists()
+
+    before = _files(tmp_path)
+    again = train(compose("run", RUN), run_dir=tmp_path)
+    assert _files(tmp_path) == before                                      # nothing trained or written
+    assert again.iterations == 5 and again.resumed_from == 1 and again.artifact == done.artifact
+    assert [r["iteration"] for r in again.curves] == [0, 1, 2, 3, 4] and again.eval == done.eval
+    with pytest.raises(ConfigError, match=r"a finished run\) belongs to another config \(differs in eval.steps\)"):
+        train(compose("run", RUN + ["eval.steps=1"]), run_dir=tmp_path)
+    assert train(compose("run", RUN + ["resume=false", "agent.max_iterations=1", "eval.steps=0"]),
+                 run_dir=tmp_path).iterations == 1                         # resume=false: starts over
+
+
+def test_bad_resume_value_is_one_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="resume='sometimes': expected auto, true or false"):
+        train(compose("run", RUN + ["resume=sometimes"]), run_dir=tmp_path)
+
+
+def test_stage2_stops_after_the_current_epoch_and_continues(human_motion_artifact, human_motion_overrides,
+                                                           monkeypatch, tmp_path):
+    pcfg = to_dict(compose("predictor_train", human_motion_overrides + [
+        "predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32", "predictor.model.pointnet=[16,32]",
+        "predictor.train.window=16", "predictor.train.batch_size=8", "predictor.train.warmup_steps=10",
+        "predictor.train.epochs=3", "predictor.train.checkpoint_every=3"]))["predictor"]
+    motion, ckpt, cpu = load_motion(human_motion_artifact), tmp_path / "checkpoint.pt", torch.device("cpu")
+    real = predictor_train.compute_loss
+
+    def loss_then_signal(*a, **k):  # the first training step of epoch 0
+        monkeypatch.setattr(predictor_train, "compute_loss", real)
+        os.kill(os.getpid(), signal.SIGUSR1)
+        return real(*a, **k)
+    monkeypatch.setattr(predictor_train, "compute_loss", loss_then_signal)
+    with pytest.raises(SystemExit) as stop:
+        with preempt.stop_on_signals():
+            predictor_train.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False, log=lambda s: None)
+    assert stop.value.code == 128 + signal.SIGUSR1
+    saved = torch.load(ckpt, weights_only=False)       # epoch 0 is no checkpoint_every epoch: saved for the stop
+    assert saved["epoch"] == 1 and [h["epoch"] for h in saved["history"]] == [0]
+    _, history, timing = predictor_train.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False,
+                                                         log=lambda s: None)
+    assert [h["epoch"] for h in history] == [0, 1, 2] and timing["steps_run"] == 2 * history[0]["step"]
