@@ -1,7 +1,7 @@
 # @package hydra.launcher
 # Slurm through Hydra's submitit launcher: every job of a sweep becomes one Slurm array task.
 #
-#   pip install hydra-submitit-launcher          # NOT a trackrl dependency; needed only for this config
+#   pip install 'trackrl[cluster]'               # hydra-submitit-launcher + submitit (`make install` has them)
 #   python -m trackrl.run -m +experiment=paper_baselines scale=gpu hydra/launcher=slurm \
 #       hydra.launcher.partition=<yours> hydra.launcher.account=<yours>
 #   python -m trackrl.report outputs/multirun/paper_baselines/<stamp>   # works while jobs still run
@@ -9,7 +9,14 @@
 # Without the plugin, `hydra/launcher=slurm` fails to compose ("Could not find
 # 'hydra/launcher/submitit_slurm'"): this file only sets values on top of the plugin's own
 # `submitit_slurm` config (its SlurmQueueConf). One run = one GPU (scale=gpu: 16k worlds, device=cuda).
-# Resume a preempted job with `resume=true hydra.run.dir=<its folder>`.
+#
+# Preemption and time limits (trackrl/preempt.py, runners/resume.py): on submitit's checkpoint signal
+# (SIGUSR2, `signal_delay_s` before the time limit, or on preemption where Slurm's
+# PreemptParameters=send_user_signal) a run finishes its iteration, writes a checkpoint and submitit
+# requeues the job; on SIGTERM (preemption, scancel) it checkpoints and exits with status 143. A
+# requeued job runs in the same folder with the same config and continues (resume: auto); a run that
+# had finished is not trained again. A sweep whose jobs ended without a requeue continues with the
+# same command plus `hydra.sweep.dir=<its folder>`: finished runs are skipped, stopped ones resume.
 defaults:
   - submitit_slurm
 
@@ -25,8 +32,8 @@ partition: null           # set for your cluster
 account: null
 qos: null
 constraint: null
-signal_delay_s: 120       # SIGUSR1 this long before the time limit (submitit requeues on preemption)
-max_num_timeout: 2        # requeue a timed-out job at most this often
+signal_delay_s: 120       # submitit's checkpoint signal (SIGUSR2) this long before the time limit: > one PPO iteration
+max_num_timeout: 2        # requeue a timed-out job at most this often (preemptions do not count)
 array_parallelism: 64     # at most this many runs at once
 setup:                    # shell lines run before each job, e.g. modules and the venv
   - export OMP_NUM_THREADS=1
