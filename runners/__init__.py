@@ -7,6 +7,7 @@ Public API::
     runners.models:PointNetMLPModel                   # rsl-rl model: PointNet(cloud) + MLP (conf/agent/ppo.yaml)
     runners.ppo:CappedLrPPO                           # rsl-rl PPO with the per-robot max learning rate
     runners.runner: TrackrlRunner, InstrumentedEnv    # OnPolicyRunner + curves/resume; env timing wrapper
+    runners.resume: plan                              # resume=auto|true|false: continue, skip a finished run, or start
     runners.run_artifact                              # run.mcap schema (stage "run", version 1)
     runners.export: export_actor_onnx, run_onnx       # the actor as ONNX
 """

@@ -45,14 +45,15 @@ def _trainer_pid(run_dir: Path) -> int:
 def test_local_sweep_requeues_a_signalled_job_which_resumes_and_the_report_reads_it(tmp_path):
     sweep = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "trackrl.run", "-m", "hydra/launcher=local", "+experiment=paper_baselines_smoke",
-           "reward=task,dense", "seed=0", f"agent.max_iterations={ITERATIONS}", f"hydra.sweep.dir={sweep}"]
+           "reward=task,dense", "seed=0", f"agent.max_iterations={ITERATIONS}",
+           "agent.save_interval=1000", f"hydra.sweep.dir={sweep}"]   # periodic checkpoints: model_0.pt only
     log = open(tmp_path / "sweep.log", "w")
     proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=log,
                             stderr=subprocess.STDOUT)
     job = sweep / "0-grasp_lift-allegro-task-seed0"
     try:
         deadline = time.time() + 300
-        while not (job / "model_2.pt").exists():   # iteration 3 is under way
+        while not (job / "model_0.pt").exists():   # iteration 1 is under way
             assert proc.poll() is None and time.time() < deadline, (tmp_path / "sweep.log").read_text()[-3000:]
             time.sleep(0.02)
         os.kill(_trainer_pid(job), signal.SIGUSR2)
@@ -67,7 +68,9 @@ def test_local_sweep_requeues_a_signalled_job_which_resumes_and_the_report_reads
     assert "Caught signal SIGUSR2" in logs and "Requeued job" in logs
     assert len(list(job.glob("events.out.tfevents.*"))) == 2            # two processes trained this run
     summary = next(Artifact(job / "run.mcap", stage="run", schema_version=1).messages("/run/summary"))
-    assert summary["iterations"] == ITERATIONS and 2 <= summary["resumed_from"] < ITERATIONS - 1
+    stopped = summary["resumed_from"]         # the iteration the signal let finish, checkpointed at the stop
+    assert summary["iterations"] == ITERATIONS and 1 <= stopped < ITERATIONS - 1
+    assert sorted(p.name for p in job.glob("model_*.pt")) == sorted(f"model_{i}.pt" for i in (0, stopped, ITERATIONS - 1))
     rep = write_report(sweep)
     assert rep.failed == [] and sorted((r.method, r.iterations) for r in rep.runs) == [("dense", ITERATIONS),
                                                                                        ("task", ITERATIONS)]
