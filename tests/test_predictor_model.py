@@ -135,3 +135,13 @@ def test_label_out_of_vocabulary_and_bad_shapes():
         inc.step(kp[:, 0], torch.zeros(N, 5, P, 3), torch.ones(N, 5, dtype=torch.bool), label)
     with pytest.raises(ConfigError, match="position"):
         build_model({"position": "sinusoidal"})
+
+
+def test_cuda_graph_falls_back_to_the_eager_step_on_cpu():
+    m = make()
+    kp, clouds, mask, label = inputs()
+    ref = m(kp, clouds, mask, label)
+    inc = IncrementalPredictor(m, N, "cpu", num_objects=O, cuda_graph=True)
+    assert not inc.cuda_graph
+    out = torch.stack([inc.step(kp[:, t], clouds[:, t], mask[:, t], label) for t in range(12)], 1)
+    assert not inc.graphed and (out - ref[:, :12]).abs().max() < 1e-4

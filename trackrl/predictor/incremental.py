@@ -17,6 +17,11 @@ A world's label must stay fixed between its resets (its cached tokens were embed
 task with one object (grasp_lift) decodes 2 tokens per step instead of 6. This is the same function,
 not an approximation: padded slots are masked as keys in every layer and there is no per-slot
 embedding, so no real token's output ever depends on them (tested against the padded forward).
+``cuda_graph=True`` (cached mode, CUDA only) captures the whole step in one CUDA graph after two
+eager warm-up steps: all of its state is on the device (the ring head is a tensor, not a Python
+int), inputs are copied into static buffers and the output is cloned out of the graph's buffer.
+On a CPU device it falls back to the eager step (``graphed`` stays False): same function.
+
 ``mode="recompute"`` keeps the last ``history`` inputs instead and reruns the full forward every
 step. With the default ``history`` = the receptive field R = layers*(L-1)+1 it is the same function
 (up to float rounding); ``history=L`` is the released code's sliding window of L steps, a different
@@ -36,7 +41,7 @@ from trackrl.predictor.model import NUM_FINGERTIPS, Predictor
 class IncrementalPredictor:
     def __init__(self, model: Predictor, num_envs: int, device: str | torch.device = "cpu",
                  dtype: torch.dtype = torch.float32, mode: str = "cached", check_labels: bool = True,
-                 history: int | None = None, num_objects: int | None = None):
+                 history: int | None = None, num_objects: int | None = None, cuda_graph: bool = False):
         if mode not in ("cached", "recompute"):
             raise ConfigError(f"IncrementalPredictor mode={mode!r}; expected 'cached' or 'recompute'")
         self.device = torch.device(device)
@@ -55,7 +60,8 @@ class IncrementalPredictor:
                               f"1..{c.max_objects} object slots (max_objects)")
         self.T = self.O + 1
         n, dev = self.num_envs, self.device
-        self.head = 0                                           # ring slot the next step writes
+        self.head = 0                                           # ring slot the next step writes (recompute)
+        self._head = torch.zeros((), dtype=torch.long, device=dev)   # the same, on the device (cached)
         self.t = torch.zeros(n, dtype=torch.long, device=dev)   # steps since the world's reset
         self.valid = torch.zeros(n, self.L, self.T, dtype=torch.bool, device=dev)
         if mode == "cached":
@@ -71,7 +77,12 @@ class IncrementalPredictor:
         # static pieces of the attention mask: step distance of every ring slot, per head-slot
         self._slots = torch.arange(self.L, device=dev)
         tri = torch.arange(self.T, device=dev)
+        self._tok = tri
         self._self = tri[None, :] == tri[:, None]                # [Tq, Tk]
+        # CUDA graph of the cached step (static shapes: the ring buffer is static already)
+        self.cuda_graph = bool(cuda_graph) and mode == "cached" and self.device.type == "cuda"
+        self.graphed = False
+        self._graph, self._eager_steps, self._static = None, 0, None
 
     @property
     def meta(self) -> dict:
@@ -103,34 +114,57 @@ class IncrementalPredictor:
             m.check_label(label)
         kp = keypoints.float()
         clouds, object_mask = m.pad_objects(clouds.float(), object_mask.bool(), self.O)
-        s = self.head
-        self.valid[:, s, :-1] = object_mask
-        self.valid[:, s, -1] = True
         if self.mode == "recompute":
+            s = self.head
+            self.valid[:, s, :-1] = object_mask
+            self.valid[:, s, -1] = True
             out = self._recompute(s, kp, clouds, object_mask, label)
-        else:
-            out = self._cached(s, kp, clouds, label)
-        self.head = (s + 1) % self.L
-        self.t += 1
-        return out
+            self.head = (s + 1) % self.L
+            self.t += 1
+            return out
+        if self.cuda_graph:
+            return self._graph_step(kp, clouds, object_mask, label)
+        return self._cached(kp, clouds, object_mask, label)
 
-    def _cached(self, s: int, kp, clouds, label) -> torch.Tensor:
-        m, T = self.model, self.T
+    def _graph_step(self, kp, clouds, object_mask, label) -> torch.Tensor:
+        """The cached step replayed from a CUDA graph (captured on the third call)."""
+        if self._graph is None and self._eager_steps < 2:  # warm-up (cuBLAS handles, allocator): real steps
+            self._eager_steps += 1
+            return self._cached(kp, clouds, object_mask, label)
+        if self._graph is None:
+            with torch.inference_mode(False):   # normal tensors: copied into inside or outside inference mode
+                self._static = [x.clone() for x in (kp, clouds, object_mask, label)]
+            self._graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(self._graph):   # records only: the replay below runs the step
+                self._static_out = self._cached(*self._static)
+            self.graphed = True
+        for buf, x in zip(self._static, (kp, clouds, object_mask, label)):
+            buf.copy_(x)
+        self._graph.replay()
+        return self._static_out.clone()   # the next replay overwrites the graph's output buffer
+
+    def _cached(self, kp, clouds, object_mask, label) -> torch.Tensor:
+        """One step from the ring buffer; device ops only (no host state), so it can be captured."""
+        m, T, s = self.model, self.T, self._head
+        self.valid.index_copy_(1, s.view(1), torch.cat([object_mask, torch.ones_like(object_mask[:, :1])], 1)[:, None])
         x = m.embed(((kp - m.pos_mean) / m.pos_std).to(self.dtype),
                     ((clouds - m.pos_mean) / m.pos_std).to(self.dtype), label, self.t)
         mask = self._mask(s)
+        ring = s * T + self._tok                     # this step's T slots of the ring
         last = len(m.blocks) - 1
         for i, blk in enumerate(m.blocks):
             q, k, v = blk.qkv_heads(x)
-            self.k[i, :, :, s * T:(s + 1) * T] = k
-            self.v[i, :, :, s * T:(s + 1) * T] = v
+            self.k[i].index_copy_(2, ring, k)
+            self.v[i].index_copy_(2, ring, v)
             if i == last:  # only the keypoint token's output is read: skip the object queries
                 x = blk.finish(x[:, -1:], q[:, :, -1:], self.k[i], self.v[i], mask[:, :, -1:])
             else:
                 x = blk.finish(x, q, self.k[i], self.v[i], mask)
+        self._head.copy_((s + 1) % self.L)
+        self.t += 1
         return m.decode(kp, m.head(m.ln_f(x[:, -1])))
 
-    def _mask(self, s: int) -> torch.Tensor:
+    def _mask(self, s: torch.Tensor) -> torch.Tensor:
         """[N, heads|1, T, L*T] float mask over the ring: same rule as Predictor.attention_mask."""
         L, T = self.L, self.T
         delta = (s - self._slots) % L                                          # [L]
