@@ -27,6 +27,17 @@ Non-finite worlds (the env resets them the same step and zeroes their reward) wo
 their KV cache, where masked-out slots still enter the attention product as 0·NaN: the kept state is
 NaN-scrubbed before it is fed to Π_h.
 
+Speed (``speed`` config group, measured by ``benchmarks/e2e_speed.py``): ``cuda_graph`` replays the
+decode step from a CUDA graph (:class:`~trackrl.predictor.incremental.IncrementalPredictor`; eager
+on CPU); ``prefetch`` starts the prediction for t+1 on a side CUDA stream when
+:meth:`TrackingReward.prefetch` is called — by ``InstrumentedEnv.step`` just before ``env.step`` —
+so that it overlaps the physics of that step; the call after the physics waits for it. Between the
+two nothing can touch the term's state (resets come after the reward), and a term that was not
+prefetched computes the prediction in the call as before. On CPU ``prefetch`` computes it at once.
+The kept state lives in fixed buffers (written in place) that the graph and the side stream read.
+``check_labels`` re-checks the goal labels against the vocabulary every step (a host sync); off by
+default, since :func:`check_predictor_fits` proved the env's label vocabulary equals the predictor's.
+
 Each call also fills ``self.log`` (``extras["log"]`` keys): the r_track mean and the prediction error
 in mm (mean Euclidean distance over rewarded fingertips). With ``profile=True`` the predictor call is
 timed with CUDA-synchronised timers (``predict_seconds``, summed over calls).
@@ -39,14 +50,15 @@ from pathlib import Path
 
 import torch
 
-from trackrl.errors import ArtifactError, ConfigError
+from trackrl.errors import ArtifactError, ConfigError, TrackrlError
 
 NORMS = ("l2sq", "l1mean")
 
 
 def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: torch.Tensor,
                    norm: str) -> torch.Tensor:
-    """Per-world distance [N] between predicted and robot keypoints [N, K, 3] over rewarded slots [K]."""
+    """Per-world distance [N] between predicted and robot keypoints [N, K, 3] over the rewarded slots
+    (``rewarded``: a [K] bool mask, or the slots' indices — no host sync on a GPU)."""
     diff = (prediction - keypoints)[:, rewarded]                       # [N, R, 3]
     if norm == "l2sq":
         return diff.square().sum(dim=(1, 2))
@@ -92,11 +104,13 @@ class TrackingReward:
     """Reward-manager term ``{func: runners.tracking:TrackingReward, weight, params}``.
 
     params: ``artifact`` (path of the stage-2 predictor MCAP; filled in by the runner), ``norm``,
-    ``scale``, ``dtype`` (predictor compute dtype; ``auto``: bfloat16 on CUDA, float32 on CPU), ``profile``.
+    ``scale``, ``dtype`` (predictor compute dtype; ``auto``: bfloat16 on CUDA, float32 on CPU), ``profile``;
+    ``cuda_graph``, ``prefetch``, ``check_labels`` (the runner copies them from the ``speed`` group).
     """
 
     def __init__(self, env, artifact: str | None = None, norm: str = "l2sq", scale: float = 1.0,
-                 dtype: str = "auto", profile: bool = False, predictor=None) -> None:
+                 dtype: str = "auto", profile: bool = False, cuda_graph: bool = False, prefetch: bool = False,
+                 check_labels: bool = False, predictor=None) -> None:
         from trackrl.predictor.incremental import IncrementalPredictor
 
         if norm not in NORMS:
@@ -120,8 +134,16 @@ class TrackingReward:
             raise ConfigError(f"reward track.params.dtype={dtype!r}; expected auto, float32, bfloat16 or float16")
         # stream only the env's object slots (same function as padding to max_objects, fewer tokens)
         self.inc = IncrementalPredictor(predictor, env.num_envs, self.device, getattr(torch, dtype),
-                                        num_objects=int(env.object_clouds.shape[1]))
+                                        num_objects=int(env.object_clouds.shape[1]), check_labels=check_labels,
+                                        cuda_graph=cuda_graph)
         self.rewarded = torch.as_tensor(env.keypoint_rewarded, dtype=torch.bool, device=self.device)
+        self._rewarded_ids = self.rewarded.nonzero().flatten()   # indexing by a bool mask syncs every step
+        self.prefetching = bool(prefetch)
+        self._stream = torch.cuda.Stream(self.device) if self.prefetching and self.device.type == "cuda" else None
+        self._pending: torch.Tensor | None = None     # a prefetched k̂ʰ_{t+1} not yet used
+        self._keypoints = torch.zeros_like(env.keypoints)
+        self._clouds = torch.zeros_like(env.object_clouds)
+        self._mask, self._label = env.object_mask.clone(), env.goal_label.clone()
         self._keep_state(slice(None))
         self.inc.reset(torch.arange(env.num_envs, device=self.device))
         self.prediction = env.keypoints.clone()   # last k̂ʰ (for visualisation)
@@ -131,11 +153,11 @@ class TrackingReward:
     def _keep_state(self, ids) -> None:
         """Keep the env's current state (time t) as the next history token of worlds ``ids``."""
         env = self.env
-        if isinstance(ids, slice):
-            self._keypoints = torch.nan_to_num(env.keypoints, 0.0, 0.0, 0.0)
-            self._clouds = torch.nan_to_num(env.object_clouds, 0.0, 0.0, 0.0)
-            self._mask = env.object_mask.clone()
-            self._label = env.goal_label.clone()
+        if isinstance(ids, slice):   # in place: a CUDA graph / the side stream reads these buffers
+            torch.nan_to_num(env.keypoints, 0.0, 0.0, 0.0, out=self._keypoints)
+            torch.nan_to_num(env.object_clouds, 0.0, 0.0, 0.0, out=self._clouds)
+            self._mask.copy_(env.object_mask)
+            self._label.copy_(env.goal_label)
         else:
             self._keypoints[ids] = torch.nan_to_num(env.keypoints[ids], 0.0, 0.0, 0.0)
             self._clouds[ids] = torch.nan_to_num(env.object_clouds[ids], 0.0, 0.0, 0.0)
@@ -147,6 +169,13 @@ class TrackingReward:
         env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
         if env_ids.numel() == 0:
             return
+        if self._pending is not None:
+            # only after an error inside env.step: the prefetched step already consumed every world's
+            # token; exact for a full reset (a cleared history), not for some worlds
+            self._take_pending()
+            if env_ids.numel() != self.env.num_envs:
+                raise TrackrlError("TrackingReward.reset of some worlds while a prefetched Π_h prediction "
+                                   "is pending (reset them after env.step's reward, or set speed.pi_h_prefetch=false)")
         self.inc.reset(env_ids)
         self._keep_state(env_ids)
 
@@ -163,11 +192,33 @@ class TrackingReward:
         self.predict_seconds += time.perf_counter() - start
         return out
 
+    def prefetch(self) -> None:
+        """Start the prediction of the next call now (``prefetch`` on; see the module docstring)."""
+        if not self.prefetching or self._pending is not None:
+            return
+        if self._stream is None:
+            self._pending = self._predict()
+            return
+        self._stream.wait_stream(torch.cuda.current_stream(self.device))   # the kept state is written
+        with torch.cuda.stream(self._stream):
+            self._pending = self._predict()
+
+    def _take_pending(self) -> torch.Tensor | None:
+        out, self._pending = self._pending, None
+        if out is not None and self._stream is not None:
+            main = torch.cuda.current_stream(self.device)
+            main.wait_stream(self._stream)
+            out.record_stream(main)   # allocated on the side stream, used (and freed) on this one
+        return out
+
     def __call__(self, env) -> torch.Tensor:
-        prediction = self._predict().to(env.keypoints.dtype)       # k̂ʰ_{t+1} from history ending at t
+        prediction = self._take_pending()
+        if prediction is None:
+            prediction = self._predict()
+        prediction = prediction.to(env.keypoints.dtype)            # k̂ʰ_{t+1} from history ending at t
         robot = env.keypoints                                        # kʳ_{t+1}
-        reward = -self.scale * tracking_error(prediction, robot, self.rewarded, self.norm)
-        err_mm = (prediction - robot)[:, self.rewarded].norm(dim=-1).mean(dim=-1) * 1000.0
+        reward = -self.scale * tracking_error(prediction, robot, self._rewarded_ids, self.norm)
+        err_mm = (prediction - robot)[:, self._rewarded_ids].norm(dim=-1).mean(dim=-1) * 1000.0
         self.prediction = prediction
         self._keep_state(slice(None))                                # state t+1 for the next call
         self.calls += 1

@@ -7,7 +7,7 @@ import copy
 import pytest
 import torch
 
-from trackrl.errors import ArtifactError, ConfigError
+from trackrl.errors import ArtifactError, ConfigError, TrackrlError
 from trackrl.predictor.model import build_model
 from runners.tracking import TrackingReward, tracking_error
 
@@ -135,3 +135,33 @@ def test_compute_dtype_auto_is_float32_on_cpu_and_bf16_stays_close():
     assert b16.inc.dtype == torch.bfloat16
     diff = (f32._predict() - b16._predict()).abs().max().item()
     assert 0 < diff < 5e-3, diff   # bf16 rounds (a difference exists) but stays within millimetres
+
+
+def test_prefetch_and_cuda_graph_options_give_the_same_rewards_on_cpu():
+    # prefetch (before the physics; on CPU computed at once) and cuda_graph (CPU: the eager fallback)
+    # change when/how Π_h runs, never what it predicts: same rewards as the plain term, resets included
+    torch.manual_seed(2)
+    model = build_model(TINY)
+    for p in model.parameters():
+        p.data.normal_(0, 0.2)
+    plain_env, fast_env = StateEnv(), StateEnv()
+    plain = TrackingReward(plain_env, predictor=model)
+    fast = TrackingReward(fast_env, predictor=copy.deepcopy(model), prefetch=True, cuda_graph=True)
+    assert not fast.inc.graphed and not fast.inc.cuda_graph     # no CUDA here: eager fallback
+    plain_env.terms.append(plain)
+    fast_env.terms.append(fast)
+    for step in range(7):
+        fast.prefetch()                # what InstrumentedEnv.step does before env.step
+        for env in (plain_env, fast_env):
+            env.move()
+        torch.testing.assert_close(fast(fast_env), plain(plain_env), atol=0, rtol=0)
+        if step in (2, 4):
+            for env in (plain_env, fast_env):
+                env.reset([step % 3])
+    # a pending prediction is spent on a full reset (a cleared history), refused on a partial one
+    fast.prefetch()
+    with pytest.raises(TrackrlError, match="prefetched"):
+        fast_env.reset([1])
+    fast.prefetch()
+    fast.reset(torch.arange(N))
+    assert fast._pending is None
