@@ -81,6 +81,34 @@ class CurveLogger(Logger):
     curves: list[dict]
     sources: list  # callables returning dicts merged into each row (and TensorBoard's Perf/)
     deadline: float | None = None  # time.time() after which learning stops (agent.max_minutes)
+    # True: keep ended episodes' returns/lengths on the device and move them to rewbuffer/lenbuffer in
+    # log() (one transfer per iteration instead of rsl-rl's nonzero + .cpu() every control step)
+    defer_episodes: bool = False
+    _ended: list | None = None
+
+    def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
+        if not self.defer_episodes or self.writer is None or intrinsic_rewards is not None:
+            return super().process_env_step(rewards, dones, extras, intrinsic_rewards)
+        # rsl-rl's bookkeeping, with the per-step transfer of ended episodes deferred to log()
+        if "episode" in extras:
+            self.ep_extras.append(extras["episode"])
+        elif "log" in extras:
+            self.ep_extras.append(extras["log"])
+        self.cur_reward_sum += rewards
+        self.cur_episode_length += 1
+        ended = dones > 0
+        self._ended = self._ended or []
+        self._ended.append((ended, self.cur_reward_sum.clone(), self.cur_episode_length.clone()))
+        self.cur_reward_sum.masked_fill_(ended, 0)
+        self.cur_episode_length.masked_fill_(ended, 0)
+
+    def _flush_ended(self) -> None:
+        """Ended episodes, in rsl-rl's order (step, then world index), into rewbuffer/lenbuffer."""
+        if self._ended:
+            ended = torch.stack([e for e, _, _ in self._ended])
+            self.rewbuffer.extend(torch.stack([r for _, r, _ in self._ended])[ended].cpu().tolist())
+            self.lenbuffer.extend(torch.stack([n for _, _, n in self._ended])[ended].cpu().tolist())
+            self._ended.clear()
 
     def _out_of_time(self) -> bool:
         # Under torchrun every rank must stop after the same iteration (the update is collective):
@@ -98,6 +126,7 @@ class CurveLogger(Logger):
 
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
+        self._flush_ended()
         row = {"iteration": int(it),
                "agent_steps": int((it + 1) * self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size),
                "collect_s": float(collect_time), "learn_s": float(learn_time),
@@ -185,16 +214,33 @@ class TrackrlRunner(OnPolicyRunner):
 
 
 class InstrumentedEnv(VecEnv):
-    """The env, unchanged for rsl-rl, plus tracking logs and step timing (see module docstring)."""
+    """The env, unchanged for rsl-rl, plus tracking logs, step timing and NaN checks.
 
-    def __init__(self, env, tracking=None, profile: bool = False, check_actions: bool = True) -> None:
+    ``check_every`` steps between the host-side reads of the NaN checks. 1 (the default): the actions
+    are checked before every env step and the step is timed with CUDA-synchronised timers — host syncs
+    every control step. The rollout length (what :func:`runners.train.build_stage3` passes unless
+    ``speed.per_step_checks``): the flags accumulate on the device (non-finite actions per world,
+    and with ``check_outputs`` non-finite observations/rewards per group, the check rsl-rl's loop
+    would make with a sync per step) and are read once per rollout, before its last env step, so a
+    diverged policy still stops before the PPO update (its NaN actions were zeroed by the env);
+    the step is timed with CUDA events (read by :meth:`perf`, once per iteration) unless ``profile``.
+    The tracking term's ``prefetch`` is started here, before the env step (``runners/tracking.py``).
+    """
+
+    def __init__(self, env, tracking=None, profile: bool = False, check_actions: bool = True,
+                 check_outputs: bool = False, check_every: int = 1) -> None:
         self._env = env
         self.tracking = tracking
         self.profile = profile
-        self.check_actions = check_actions
+        self.check_actions, self.check_outputs = check_actions, check_outputs
+        self.check_every = max(1, int(check_every))
         self.step_seconds = 0.0
         self.steps = 0
         self._cuda = str(env.device).startswith("cuda")
+        self._events: list = []           # (start, end) CUDA events of the steps since perf()
+        self._unchecked = 0               # steps whose flags were not read yet
+        self._bad_actions = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
+        self._bad_outputs: dict[str, torch.Tensor] = {}
 
     def __getattr__(self, name):  # everything else (num_envs, cfg, keypoints, ...) is the env's
         return getattr(self._env, name)
@@ -214,25 +260,60 @@ class InstrumentedEnv(VecEnv):
         if self._cuda:
             torch.cuda.synchronize()
 
-    def step(self, actions):
-        if self.check_actions and not bool(torch.isfinite(actions).all()):
+    def _read_checks(self) -> None:
+        """The one host sync of the checks: raise if any flag accumulated since the last read is set."""
+        steps, self._unchecked = self._unchecked, 0
+        during = "" if self.check_every == 1 else f" (during the last {steps} control steps)"
+        flags = torch.stack([self._bad_actions.sum(), *self._bad_outputs.values()]).tolist()
+        bad = int(flags[0])
+        if bad:
             # rsl-rl's check_for_nan inspects only what the env returns; a diverged policy shows up
             # first here, as non-finite actions (e.g. a too high max_learning_rate for this robot).
-            bad = (~torch.isfinite(actions)).any(dim=-1).sum().item()
-            raise TrackrlError(f"the policy produced NaN/inf actions in {bad} of {actions.shape[0]} worlds: "
+            raise TrackrlError(f"the policy produced NaN/inf actions in {bad} of {self.num_envs} worlds{during}: "
                                f"training diverged (try a lower agent.algorithm.max_learning_rate / robot.max_lr)")
-        self._sync()
-        start = time.perf_counter()
+        for group, flag in zip(self._bad_outputs, flags[1:]):
+            if flag:
+                raise TrackrlError(f"the env returned non-finite {group}{during}: a bug in the env's "
+                                   f"step/reset (observations are NaN-scrubbed, rewards of bad worlds zeroed)")
+
+    def step(self, actions):
+        if self.check_actions:
+            self._bad_actions |= ~torch.isfinite(actions).all(dim=-1)
+        self._unchecked += 1
+        if self._unchecked >= self.check_every:
+            self._read_checks()
+        if self.tracking is not None:
+            self.tracking.prefetch()    # Π_h for t+1 (state <= t) overlaps this step's physics if enabled
+        timed_by_sync = self.profile or self.check_every == 1 or not self._cuda
+        if timed_by_sync:
+            self._sync()
+            start = time.perf_counter()
+        else:
+            start = torch.cuda.Event(enable_timing=True)
+            start.record()
         obs, rewards, dones, extras = self._env.step(actions)
-        self._sync()
-        self.step_seconds += time.perf_counter() - start
+        if timed_by_sync:
+            self._sync()
+            self.step_seconds += time.perf_counter() - start
+        else:
+            end = torch.cuda.Event(enable_timing=True)
+            end.record()
+            self._events.append((start, end))
         self.steps += 1
+        if self.check_outputs:
+            for group, value in [*obs.items(), ("rewards", rewards)]:
+                flag = ~torch.isfinite(value).all()
+                self._bad_outputs[group] = self._bad_outputs[group] | flag if group in self._bad_outputs else flag
         if self.tracking is not None and self.tracking.log:
             extras.setdefault("log", {}).update(self.tracking.log)
         return obs, rewards, dones, extras
 
     def perf(self) -> dict:
         """Env-steps/s (world-steps) and Π_h's share of step time so far; resets the counters."""
+        if self._events:   # one host sync per iteration: the last event has completed
+            self._events[-1][1].synchronize()
+            self.step_seconds += sum(a.elapsed_time(b) for a, b in self._events) / 1000.0
+            self._events.clear()
         out = {"env_steps_per_s": self.steps * self.num_envs / self.step_seconds if self.step_seconds else None}
         if self.profile and self.tracking is not None and self.step_seconds:
             out["pi_h_share"] = self.tracking.predict_seconds / self.step_seconds
