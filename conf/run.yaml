@@ -15,6 +15,7 @@ defaults:
   - sim: default
   - reward: ours
   - agent: ppo
+  - speed: default
   - _self_
   - scale: null          # demo | gpu: size presets (override the values below)
 

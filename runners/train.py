@@ -9,6 +9,8 @@ Order of work:
 3. Build :class:`~runners.runner.TrackrlRunner` (rsl-rl OnPolicyRunner + PPO with the per-robot lr
    cap) with TensorBoard logs and ``model_<it>.pt`` checkpoints in the run folder; ``resume=true``
    loads the newest checkpoint there; learn up to ``agent.max_iterations``.
+   Steps 1-3 are :func:`build_stage3` (the end-to-end benchmark builds the same pieces with it); the
+   ``speed`` group picks the host-sync policy of the step loop and Π_h's CUDA graph / side stream.
 4. Roll the deterministic policy out for ``eval.steps`` steps, export the actor to ONNX, write
    ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
 
@@ -110,10 +112,13 @@ def _predictor_upstream(c: dict, reward: dict) -> dict:
         stage2 = {k: c[k] for k in ("source", "preprocess", "predictor", "artifacts_dir", "device") if k in c}
         stage2.update(force=bool(c.get("force", False)), resume=True, progress=bool(c.get("progress", False)))
         art = predictor_artifact(stage2)
+    speed = c["speed"]
     for group, name in found:
         params = reward[group][name].get("params") or {}
         params["artifact"] = str(art.path)
         params["profile"] = bool(c.get("profile", False))
+        params.update(cuda_graph=bool(speed["pi_h_graph"]), prefetch=bool(speed["pi_h_prefetch"]),
+                      check_labels=bool(speed["per_step_checks"]))
         reward[group][name]["params"] = params
     return {"predictor": art.digest}
 
@@ -160,6 +165,52 @@ def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingRewa
     return arrays, summary
 
 
+@dataclass
+class Stage3:
+    """What :func:`build_stage3` builds (``benchmarks/e2e_speed.py`` times these same pieces)."""
+    env: object                      # envs.env.TrackEnv
+    ienv: InstrumentedEnv
+    tracking: TrackingReward | None
+    runner: TrackrlRunner
+    agent: dict                      # the agent group, with a baseline preset's algorithm merged in
+    reward: dict                     # the env's reward preset (λ folded in, predictor artifact filled in)
+    upstream: dict
+
+
+def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
+    """Steps 1-3 of the module docstring for the resolved run config ``c`` on ``device``."""
+    reward = env_reward_cfg(c["reward"])
+    # ranks != 0 enter after rank 0 found/built stages 1-2 and its env: they only read the cache
+    c_dev = {**c, "device": device, **({} if rank.is_writer else {"force": False})}
+    with writer_first(rank, "upstream"):
+        upstream = _predictor_upstream(c_dev, reward)
+        # seeded after stages 1-2 (which draw random numbers only when they must train); per rank
+        seed = rank_seed(int(c.get("seed", 0)), rank)
+        torch.manual_seed(seed)
+        np.random.seed(seed)
+        env = build_env({**c, "seed": seed}, reward, device)
+    tracking = find_tracking_term(env)
+    if upstream and tracking is None:
+        raise TrackrlError("reward has a tracking term but the env's reward manager holds no TrackingReward")
+    agent = c["agent"]
+    if c["reward"].get("algorithm"):  # a baseline preset brings its PPO subclass (conf/reward/amp.yaml, dapg.yaml)
+        agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
+    per_step = bool(c["speed"]["per_step_checks"])
+    nan_checks = bool(agent.get("check_for_nan", True))
+    # without per-step checks the env wrapper checks rsl-rl's NaN conditions once per rollout instead
+    ienv = InstrumentedEnv(env, tracking, profile=bool(c.get("profile", False)), check_actions=nan_checks,
+                           check_outputs=nan_checks and not per_step,
+                           check_every=1 if per_step else int(agent["num_steps_per_env"]))
+    train_cfg = train_cfg_from(agent, env.num_envs)
+    train_cfg["check_for_nan"] = nan_checks and per_step
+    with distributed.shared_init(rank, int(c.get("seed", 0))):   # identical networks on every rank
+        runner = TrackrlRunner(ienv, train_cfg, log_dir=str(run_dir), device=device, writer=rank.is_writer)
+    runner.logger.defer_episodes = not per_step
+    upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
+    runner.logger.sources.append(ienv.perf)
+    return Stage3(env, ienv, tracking, runner, agent, reward, upstream)
+
+
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
     ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None)."""
@@ -176,30 +227,8 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
         raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
                           f"hydra.run.dir to the folder of the run to continue, or resume=false")
 
-    reward = env_reward_cfg(c["reward"])
-    # ranks != 0 enter after rank 0 found/built stages 1-2 and its env: they only read the cache
-    c_dev = {**c, "device": device, **({} if rank.is_writer else {"force": False})}
-    with writer_first(rank, "upstream"):
-        upstream = _predictor_upstream(c_dev, reward)
-        # seeded after stages 1-2 (which draw random numbers only when they must train); per rank
-        seed = rank_seed(int(c.get("seed", 0)), rank)
-        torch.manual_seed(seed)
-        np.random.seed(seed)
-        env = build_env({**c, "seed": seed}, reward, device)
-    tracking = find_tracking_term(env)
-    if upstream and tracking is None:
-        raise TrackrlError("reward has a tracking term but the env's reward manager holds no TrackingReward")
-    ienv = InstrumentedEnv(env, tracking, profile=bool(c.get("profile", False)),
-                           check_actions=bool(c["agent"].get("check_for_nan", True)))
-
-    agent = c["agent"]
-    if c["reward"].get("algorithm"):  # a baseline preset brings its PPO subclass (conf/reward/amp.yaml, dapg.yaml)
-        agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
-    with distributed.shared_init(rank, int(c.get("seed", 0))):   # identical networks on every rank
-        runner = TrackrlRunner(ienv, train_cfg_from(agent, env.num_envs), log_dir=str(run_dir), device=device,
-                               writer=rank.is_writer)
-    upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
-    runner.logger.sources.append(ienv.perf)
+    b = build_stage3(c, run_dir, rank, device)
+    env, ienv, tracking, runner, agent, reward, upstream = b.env, b.ienv, b.tracking, b.runner, b.agent, b.reward, b.upstream
     start, resumed_from = 0, None
     if c.get("resume", False):
         start = runner.resume(run_dir)
