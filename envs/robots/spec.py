@@ -114,7 +114,11 @@ class RobotSpec:
     def action_to_ctrl(self, action: torch.Tensor, arm_target: torch.Tensor,
                        dt: float = physics.CONTROL_DT) -> torch.Tensor:
         """Servo targets (..., num_actions) from actions; the arm part is the next ``arm_target``."""
-        rng = torch.as_tensor(self.ctrl_range, dtype=action.dtype, device=action.device)
+        key = (action.dtype, action.device)
+        cache = self.__dict__.setdefault("_ctrl_range_on", {})   # one upload per device: a CUDA upload
+        rng = cache.get(key)                                      # every control step is a host sync
+        if rng is None:
+            rng = cache[key] = torch.as_tensor(self.ctrl_range, dtype=action.dtype, device=action.device)
         return action_to_ctrl(action, arm_target, rng[:, 0], rng[:, 1], len(self.arm_actuators),
                               self.arm_speed, dt)
 

@@ -22,6 +22,7 @@ permutation per episode when O > 1, so the policy must find the target by its la
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -33,9 +34,15 @@ from envs.tasks import scene
 FAILURES = ("none", "off_table", "nonfinite", "timeout")
 
 
+@functools.lru_cache(maxsize=64)
+def _bounds(low: tuple, high: tuple, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sampling bounds on the device, uploaded once (an upload in every reset would sync a CUDA step)."""
+    return (torch.tensor(low, dtype=torch.float32, device=device),
+            torch.tensor(high, dtype=torch.float32, device=device))
+
+
 def _uniform(low, high, shape, gen, device):
-    low = torch.as_tensor(low, dtype=torch.float32, device=device)
-    high = torch.as_tensor(high, dtype=torch.float32, device=device)
+    low, high = _bounds(tuple(low), tuple(high), torch.device(device))
     return low + (high - low) * torch.rand(*shape, low.numel(), generator=gen, device=device)
 
 
@@ -90,8 +97,8 @@ class ObjectTask(Task):
     def bind(self, env) -> None:
         super().bind(env)
         m, dev = env.mj_model, env.device
-        self.body_ids = torch.tensor([m.body(f"object_{k}").id for k in range(self.num_objects)],
-                                     device=dev)
+        self.body_list = [m.body(f"object_{k}").id for k in range(self.num_objects)]
+        self.body_ids = torch.tensor(self.body_list, device=dev)
         self.geom_ids = [m.geom(f"object_{k}_geom").id for k in range(self.num_objects)]
         self.qadr = [int(m.jnt_qposadr[m.joint(f"object_{k}_free").id]) for k in range(self.num_objects)]
         self.vadr = [int(m.jnt_dofadr[m.joint(f"object_{k}_free").id]) for k in range(self.num_objects)]
@@ -136,7 +143,7 @@ class ObjectTask(Task):
         self.choice[ids] = choice
         self.cloud_local[ids] = self.points[choice]
         self.cloud_order[ids] = torch.rand(n, self.num_objects, generator=env.gen, device=env.device).argsort(1)
-        env.write_object_variants(ids, self.geom_ids, self.body_ids.tolist(), self.variants, choice,
+        env.write_object_variants(ids, self.geom_ids, self.body_list, self.variants, choice,
                                   self.base_friction)
         xy = self.sample_xy(env, n)
         yaw_lo, yaw_hi = self.cfg.get("yaw_range", (-math.pi, math.pi))

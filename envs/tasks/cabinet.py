@@ -39,6 +39,8 @@ class Cabinet(Task):
         self.handle = m.geom("drawer_handle").id
         j = m.joint("drawer_slide").id
         self.qadr, self.vadr = int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
+        # the drawer's opening direction in its own frame (on the device once: an upload per step syncs)
+        self.slide_axis = torch.tensor([-1.0, 0.0, 0.0], device=env.device)
         pts = torch.as_tensor(self.points, device=env.device)
         self.cloud_local = pts[None, None].expand(env.num_envs, 1, -1, -1).contiguous()
         self.success_opening = float(self.cfg.get("success_opening", 0.32))
@@ -53,14 +55,14 @@ class Cabinet(Task):
         self.update_state(env)
         self.target_init_pos[ids] = self.target_pos[ids]
         # the goal: the handle at full travel along the slide axis
-        axis = env.xmat[ids][:, self.drawer] @ torch.tensor([-1.0, 0.0, 0.0], device=env.device)
+        axis = env.xmat[ids][:, self.drawer] @ self.slide_axis
         self.goal_pos[ids] = self.target_pos[ids] + self.geometry.travel * axis
 
     def update_state(self, env) -> None:
         self.object_pos = env.xipos[:, self.drawer][:, None]
         self.object_quat = env.xquat[:, self.drawer][:, None]
         v = env.qvel[:, self.vadr]
-        axis = env.xmat[:, self.drawer] @ torch.tensor([-1.0, 0.0, 0.0], device=env.device)
+        axis = env.xmat[:, self.drawer] @ self.slide_axis
         self.object_linvel = (axis * v[:, None])[:, None]
         self.object_angvel = torch.zeros_like(self.object_linvel)
         self.drawer_opening = env.qpos[:, self.qadr]

@@ -29,6 +29,8 @@ class LiftThrow(ObjectTask):
         self.bin_pos = torch.zeros(env.num_envs, 3, device=env.device)
         self.inner = torch.tensor(self.cfg["bin_inner_half"], device=env.device)
         self.bin_height = float(self.cfg["bin_height"])
+        self.goal_offset = torch.tensor([0.0, 0.0, self.bin_height + float(self.cfg.get("goal_above", 0.10))],
+                                        device=env.device)
 
     def reset(self, env, ids) -> None:
         super().reset(env, ids)
@@ -37,8 +39,7 @@ class LiftThrow(ObjectTask):
         env.mocap_pos[ids, self.mocap] = self.bin_pos[ids]
 
     def goal_for(self, env, ids, com):
-        return self.bin_pos[ids] + torch.tensor(
-            [0.0, 0.0, self.bin_height + float(self.cfg.get("goal_above", 0.10))], device=env.device)
+        return self.bin_pos[ids] + self.goal_offset
 
     def in_bin(self) -> torch.Tensor:
         rel = self.target_pos - self.bin_pos
