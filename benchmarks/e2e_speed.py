@@ -1,0 +1,393 @@
+"""Stage-3 speed end to end: PPO iterations of the real run broken down into their parts, variants
+side by side in one process on one device.
+
+    python benchmarks/e2e_speed.py --device cuda --num-envs 16384 --predictor random-paper scale=gpu
+    python benchmarks/e2e_speed.py --device cpu --num-envs 8 --iterations 1 --predictor random-tiny \\
+        --variants baseline,graph+prefetch agent.num_steps_per_env=4
+
+Each variant builds the pieces of ``runners.train`` (``build_stage3``: TrackEnv with the tracking
+term, InstrumentedEnv, rsl-rl runner) and runs ``runner.learn``: ``--warmup`` iterations (kernel
+compiles, graph capture, torch.compile), then ``--iterations`` without timers (the end-to-end agent
+steps/s), then ``--iterations`` with timers (the breakdown), then with ``--sync-debug`` (CUDA) one
+rollout under ``torch.cuda.set_sync_debug_mode`` that lists every host sync of the step loop.
+
+Parts of an iteration (timers synchronise the device at every boundary; exclusive times):
+``physics`` the captured mujoco-warp steps; ``env`` the rest of env.step and its wrapper
+(observations, rewards, resets, NaN checks); ``pi_h`` Π_h's incremental decode; ``policy`` the
+actor/critic forward and sampling (``alg.act``); ``storage`` rollout storage and the logger's
+per-step bookkeeping; ``returns`` GAE; ``update`` the PPO update; ``other`` the remainder
+(rsl-rl's loop, its NaN check, logging). Shares are of the timed iteration; with timers on, a
+prefetched Π_h cannot overlap, so the overlap shows in the end-to-end figure only.
+
+A variant is options joined by ``+`` (``default`` = the config as it is): ``baseline`` host syncs
+every control step (``speed.per_step_checks``: the behaviour before issue 13), ``graph`` Π_h's step
+as a CUDA graph, ``prefetch`` Π_h on a side stream overlapping the physics, ``mb<K>k`` PPO minibatch
+of K*1024 (released code 32768 = ``mb32k``), ``bf16`` rsl-rl's mixed-precision update, ``compile``
+rsl-rl's torch.compile of actor and critic, ``fp32pi`` Π_h in float32. ``--predictor``: a
+predictor.mcap path, a predictor preset (the stage-2 cache; trained if missing) or
+``random-<preset>`` (that architecture with random weights: speed only). Extra arguments are Hydra
+overrides of the run config for every variant (``num_envs`` and ``device`` come from the flags).
+After the first variant with ``graph`` on CUDA, the graph decoder's outputs are compared with the
+eager decoder's on a random stream with a partial reset (float32 and bfloat16, max |diff| printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import datetime
+import gc
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+import traceback
+import warnings
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from runners.distributed import RankInfo  # noqa: E402
+from runners.train import build_stage3, resolve_device  # noqa: E402
+from trackrl.stage import CONF_DIR, compose, setup_torch, to_dict  # noqa: E402
+
+OPTIONS = {
+    "default": [],
+    "baseline": ["speed.per_step_checks=true"],
+    "graph": ["speed.pi_h_graph=true"],
+    "prefetch": ["speed.pi_h_prefetch=true"],
+    "bf16": ["++agent.algorithm.use_mixed_precision=true"],
+    "compile": ["++agent.torch_compile_mode=default"],
+    "fp32pi": ["reward.terms.track.params.dtype=float32"],
+}
+LADDER = ["baseline", "default", "graph", "graph+prefetch", "graph+prefetch+mb32k",
+          "graph+prefetch+mb32k+bf16", "graph+prefetch+mb32k+bf16+compile"]
+PARTS = {"physics": "physics", "env": "env (obs, rewards, resets)", "pi_h": "Π_h decode",
+         "policy": "policy inference", "storage": "rollout storage", "returns": "returns (GAE)",
+         "update": "PPO update", "other": "other (loop, logging)"}
+STEP_PARTS = ("physics", "env", "pi_h", "policy", "storage")
+
+
+def variant_overrides(variant: str) -> list[str]:
+    out = []
+    for opt in variant.split("+"):
+        mb = re.fullmatch(r"mb(\d+)k", opt)
+        if mb:
+            out.append(f"agent.minibatch_size={int(mb.group(1)) * 1024}")
+        elif opt in OPTIONS:
+            out += OPTIONS[opt]
+        else:
+            raise SystemExit(f"--variants: unknown option {opt!r} in {variant!r}; known: "
+                             f"{', '.join(OPTIONS)}, mb<K>k")
+    return out
+
+
+def predictor_overrides(spec: str, workdir: Path) -> tuple[list[str], str]:
+    """Hydra overrides that give the tracking term the predictor ``spec``; and its description."""
+    presets = sorted(f.stem for f in (CONF_DIR / "predictor").glob("*.yaml"))
+    preset = spec[len("random-"):] if spec.startswith("random-") else spec
+    if not Path(spec).is_file() and preset not in presets:
+        raise SystemExit(f"--predictor {spec}: neither a predictor.mcap file nor a preset "
+                         f"({', '.join(presets)}, or random-<preset>)")
+    if spec.startswith("random-"):
+        from trackrl.artifacts import ArtifactWriter
+        from trackrl.predictor import SCHEMA_VERSION, STAGE, build_model
+
+        model = build_model(to_dict(compose("run", [f"predictor={preset}"]))["predictor"]["model"])
+        path = workdir / f"{spec}.mcap"
+        with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION, config={"random": preset}) as w:
+            w.attach_torch("model.pt", {"model_config": model.cfg.to_dict(), "state_dict": model.state_dict()})
+        n = sum(p.numel() for p in model.parameters())
+        return [f"reward.terms.track.params.artifact={path}"], f"{preset} preset, random weights ({n / 1e6:.2f} M)"
+    if Path(spec).is_file():
+        return [f"reward.terms.track.params.artifact={Path(spec).resolve()}"], spec
+    return [f"predictor={spec}"], f"{spec} preset (stage-2 cache)"
+
+
+class Timers:
+    """Wraps bound methods of live objects; while ``on``, each call is timed between device syncs.
+    Exclusive time: a call's time minus that of the timed calls inside it."""
+
+    def __init__(self, device: str) -> None:
+        self.on = False
+        self._cuda = device.startswith("cuda")
+        self.total: dict[str, float] = defaultdict(float)
+        self._inner: dict[str, float] = defaultdict(float)
+        self._stack: list[str] = []
+
+    def sync(self) -> None:
+        if self._cuda:
+            torch.cuda.synchronize()
+
+    def wrap(self, obj, attr: str, name) -> None:
+        fn = getattr(obj, attr)
+
+        def timed(*args, **kwargs):
+            key = name(*args) if callable(name) else name
+            if not self.on or key is None:
+                return fn(*args, **kwargs)
+            self.sync()
+            start = time.perf_counter()
+            self._stack.append(key)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.sync()
+                dt = time.perf_counter() - start
+                self._stack.pop()
+                self.total[key] += dt
+                if self._stack:
+                    self._inner[self._stack[-1]] += dt
+
+        setattr(obj, attr, timed)   # on the instance: the class and other instances stay as they are
+
+    def reset(self) -> None:
+        self.total.clear()
+        self._inner.clear()
+
+    def exclusive(self) -> dict[str, float]:
+        return {k: self.total[k] - self._inner[k] for k in self.total}
+
+
+def instrument(b, timers: Timers) -> None:
+    env, runner = b.env, b.runner
+    timers.wrap(env, "_launch", lambda graph, fallback: "physics" if fallback == env._physics else None)
+    timers.wrap(env, "step", "env_step")
+    timers.wrap(b.ienv, "step", "env_wrapper")
+    if b.tracking is not None:
+        timers.wrap(b.tracking.inc, "step", "pi_h")
+    timers.wrap(runner.alg, "act", "policy")
+    timers.wrap(runner.alg, "process_env_step", "storage")
+    timers.wrap(runner.logger, "process_env_step", "storage_log")
+    timers.wrap(runner.alg, "compute_returns", "returns")
+    timers.wrap(runner.alg, "update", "update")
+
+
+def sync_sites(records, steps: int) -> list[dict]:
+    """Host syncs that torch's sync-debug mode reported, per control step, by source line."""
+    count = defaultdict(int)
+    for w in records:
+        count[f"{Path(w.filename).name}:{w.lineno}"] += 1
+    return [{"site": k, "per_step": v / steps} for k, v in sorted(count.items(), key=lambda kv: -kv[1])]
+
+
+def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bool = False) -> dict:
+    c = to_dict(compose("run", base + variant_overrides(name)))
+    device = resolve_device(str(c["device"]), RankInfo.from_env())
+    setup_torch(device)
+    print(f"[e2e_speed] {name}: building ...", flush=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    quiet = open(run_dir / "console.log", "w") if not args.verbose else None   # rsl-rl's per-iteration print
+    out = contextlib.redirect_stdout(quiet) if quiet else contextlib.nullcontext()
+    t0 = time.perf_counter()
+    with out:
+        b = build_stage3(c, run_dir, RankInfo.from_env(), device)
+    build_s = time.perf_counter() - t0
+    runner, steps = b.runner, int(b.agent["num_steps_per_env"])
+    timers = Timers(device)
+    instrument(b, timers)
+    w, n = args.warmup, args.iterations
+    total = w + 2 * n + (1 if args.sync_debug and device.startswith("cuda") else 0)
+    plain, timed, debug = [], [], []
+    state = {"it": 0, "t": 0.0, "records": None, "catch": None}
+    learn_returns = runner.alg.compute_returns
+
+    def mode(it: int) -> str:
+        return "warmup" if it < w else "plain" if it < w + n else "timed" if it < w + 2 * n else "debug"
+
+    def begin(it: int) -> None:   # the device is synchronised here (end of the previous iteration)
+        timers.on = mode(it) == "timed"
+        timers.reset()
+        if mode(it) == "debug":
+            state["catch"] = warnings.catch_warnings(record=True)
+            state["records"] = state["catch"].__enter__()
+            warnings.simplefilter("always")
+            torch.cuda.set_sync_debug_mode("warn")
+        state["t"] = time.perf_counter()
+
+    def end_debug() -> None:
+        if state["catch"] is not None:
+            torch.cuda.set_sync_debug_mode(0)
+            state["catch"].__exit__(None, None, None)
+            state["catch"] = None
+            debug.extend(sync_sites(state["records"], steps))
+
+    def returns(obs):   # the step loop of a sync-debug iteration ends here
+        end_debug()
+        return learn_returns(obs)
+
+    runner.alg.compute_returns = returns
+    log = runner.logger.log
+
+    def logged(it, *a, **k):
+        log(it, *a, **k)
+        timers.sync()
+        wall, m = time.perf_counter() - state["t"], mode(state["it"])
+        if m == "plain":
+            plain.append(wall)
+        elif m == "timed":
+            timed.append({"wall": wall, **timers.exclusive()})
+        state["it"] += 1
+        if state["it"] < total:
+            begin(state["it"])
+
+    runner.logger.log = logged
+    begin(0)
+    try:
+        with out:
+            runner.learn(total, init_at_random_ep_len=bool(b.agent.get("init_at_random_ep_len", False)))
+    finally:
+        end_debug()
+        if quiet:
+            quiet.close()
+    per_iter = steps * b.env.num_envs
+    mean = lambda xs: sum(xs) / len(xs)
+    parts_s = {}
+    for key, src in (("physics", ["physics"]), ("env", ["env_step", "env_wrapper"]), ("pi_h", ["pi_h"]),
+                     ("policy", ["policy"]), ("storage", ["storage", "storage_log"]),
+                     ("returns", ["returns"]), ("update", ["update"])):
+        parts_s[key] = mean([sum(r.get(s, 0.0) for s in src) for r in timed])
+    timed_wall = mean([r["wall"] for r in timed])
+    parts_s["other"] = timed_wall - sum(parts_s.values())
+    curves = runner.curves
+    result = {
+        "variant": name, "overrides": variant_overrides(name), "build_s": build_s,
+        "num_envs": b.env.num_envs, "steps_per_env": steps,
+        "num_mini_batches": int(runner.alg.num_mini_batches), "iteration_s": mean(plain),
+        "agent_steps_per_s": per_iter / mean(plain), "timed_iteration_s": timed_wall,
+        "ms_per_iteration": {k: 1e3 * v for k, v in parts_s.items()},
+        "share": {k: v / timed_wall for k, v in parts_s.items()},
+        "env_steps_per_s": [r.get("env_steps_per_s") for r in curves[w:w + n]],
+        "losses": [r["loss"] for r in curves], "mean_returns": [r.get("mean_return") for r in curves],
+        "pi_h_graphed": bool(b.tracking is not None and b.tracking.inc.graphed),
+        "sync_sites": debug,
+    }
+    if graph_check and b.tracking is not None and b.tracking.inc.cuda_graph:
+        result["graph_check"] = check_pi_h_graph(b.reward["terms"]["track"]["params"]["artifact"], b.env.num_envs,
+                                                 int(b.env.object_clouds.shape[1]), device)
+    close = getattr(b.env, "close", None)
+    if callable(close):
+        close()
+    return result
+
+
+def check_pi_h_graph(artifact: str, num_envs: int, num_objects: int, device: str) -> dict:
+    """Eager vs CUDA-graph decoder on the same random stream (with a partial reset): max |diff| (m)."""
+    from trackrl.predictor import IncrementalPredictor, load_predictor
+
+    model = load_predictor(artifact, device)
+    n, p, L = min(num_envs, 2048), model.cfg.num_points, model.cfg.context
+    out = {}
+    for dtype in (torch.float32, torch.bfloat16):
+        eager = IncrementalPredictor(model, n, device, dtype, num_objects=num_objects)
+        graph = IncrementalPredictor(model, n, device, dtype, num_objects=num_objects, cuda_graph=True)
+        g = torch.Generator(device=device).manual_seed(0)
+        label = torch.randint(1, 22, (n,), device=device, generator=g)
+        diff = 0.0
+        for t in range(2 * L + 3):
+            if t == L:
+                ids = torch.arange(0, n, 3, device=device)
+                eager.reset(ids)
+                graph.reset(ids)
+            kp = torch.randn(n, 5, 3, device=device, generator=g) * 0.1
+            clouds = torch.randn(n, num_objects, p, 3, device=device, generator=g) * 0.1
+            mask = torch.ones(n, num_objects, dtype=torch.bool, device=device)
+            diff = max(diff, float((eager.step(kp, clouds, mask, label) - graph.step(kp, clouds, mask, label)).abs().max()))
+        out[str(dtype).replace("torch.", "")] = {"max_abs_diff_m": diff, "graphed": graph.graphed}
+        del eager, graph
+    return out
+
+
+def fmt_rate(x: float) -> str:
+    return f"{x / 1e3:.1f}k" if x >= 1e3 else f"{x:.0f}"
+
+
+def print_variant(r: dict) -> None:
+    print(f"\n== {r['variant']}  ({' '.join(r['overrides']) or 'config as is'})  build {r['build_s']:.0f} s, "
+          f"{r['num_mini_batches']} minibatches, Π_h graphed: {r['pi_h_graphed']}")
+    print(f"   end to end (no timers): {r['iteration_s']:.3f} s/iteration = {fmt_rate(r['agent_steps_per_s'])} "
+          f"agent steps/s; with timers {r['timed_iteration_s']:.3f} s")
+    print(f"   {'part':<28}{'ms/iter':>10}{'ms/step':>10}{'share':>8}")
+    for k, label in PARTS.items():
+        ms = r["ms_per_iteration"][k]
+        per_step = f"{ms / r['steps_per_env']:10.2f}" if k in STEP_PARTS else f"{'':>10}"
+        print(f"   {label:<28}{ms:10.1f}{per_step}{100 * r['share'][k]:7.1f}%")
+    for dt, v in r.get("graph_check", {}).items():
+        print(f"   Π_h CUDA graph vs eager decoder ({dt}): max |diff| {v['max_abs_diff_m']:.3g} m (graphed: {v['graphed']})")
+    for s in r["sync_sites"]:
+        print(f"   host sync per control step: {s['per_step']:.2f} at {s['site']}")
+
+
+def print_summary(results: list[dict], header: str) -> None:
+    print(f"\n{header}")
+    cols = "".join(f"{k:>8}" for k in PARTS)
+    print(f"{'variant':<40}{'steps/s':>9}{'x first':>8}{'iter s':>8} |{cols} | Π_h ms/step")
+    first = next((r["agent_steps_per_s"] for r in results if "error" not in r), None)
+    for r in results:
+        if "error" in r:
+            print(f"{r['variant']:<40} failed: {r['error']}")
+            continue
+        shares = "".join(f"{100 * r['share'][k]:7.1f}%" for k in PARTS)
+        print(f"{r['variant']:<40}{fmt_rate(r['agent_steps_per_s']):>9}{r['agent_steps_per_s'] / first:8.2f}"
+              f"{r['iteration_s']:8.3f} |{shares} | {r['ms_per_iteration']['pi_h'] / r['steps_per_env']:.2f}")
+
+
+def main(argv=None) -> list[dict]:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    p.add_argument("--num-envs", type=int, default=16384)
+    p.add_argument("--iterations", type=int, default=3, help="iterations without timers, and again with them")
+    p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--predictor", default="random-paper", help="predictor.mcap path | preset | random-<preset>")
+    p.add_argument("--variants", default=",".join(LADDER))
+    p.add_argument("--sync-debug", action=argparse.BooleanOptionalAction, default=True,
+                   help="(CUDA) list the host syncs of one rollout's step loop")
+    p.add_argument("--out", type=Path, help="write the results as JSON here")
+    p.add_argument("--verbose", action="store_true", help="show rsl-rl's console log (else <tmp>/<variant>/console.log)")
+    p.add_argument("overrides", nargs="*", help="Hydra overrides of the run config (e.g. scale=gpu task=cabinet)")
+    args = p.parse_args(argv)
+    if args.iterations < 1 or args.warmup < 0:
+        raise SystemExit("--iterations must be >= 1 and --warmup >= 0")
+    variants = [v for v in args.variants.split(",") if v]
+    for v in variants:
+        variant_overrides(v)   # unknown options fail here, before any build
+    work = Path(tempfile.mkdtemp(prefix="e2e_speed_"))
+    pred, pred_text = predictor_overrides(args.predictor, work)
+    base = [*args.overrides, *pred, f"num_envs={args.num_envs}", f"device={args.device}",
+            "eval.steps=0", "agent.save_interval=1000000", "agent.max_minutes=null"]
+    c = to_dict(compose("run", base))
+    dev_name = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else "CPU"
+    header = (f"e2e_speed {datetime.date.today()}: {c['task']['name']} x {c['robot']['name']}, "
+              f"{args.num_envs} worlds x {c['agent']['num_steps_per_env']} steps/iteration, {args.device} "
+              f"({dev_name}), torch {torch.__version__}, Π_h {pred_text}, {args.iterations} iterations "
+              f"(+{args.warmup} warm-up) per mode; shares of the timed iteration")
+    print(header, flush=True)
+    info = {"header": header, "argv": sys.argv if argv is None else argv, "results": []}
+    for v in variants:
+        try:
+            r = run_variant(v, base, args, work / v, graph_check=not any("graph_check" in x for x in info["results"]))
+            print_variant(r)
+        except Exception as e:  # one variant's failure must not cost the others (one card, few minutes)
+            traceback.print_exc()
+            r = {"variant": v, "error": f"{type(e).__name__}: {e}"}
+        info["results"].append(r)
+        gc.collect()
+        if args.device.startswith("cuda"):
+            torch.cuda.empty_cache()
+    print_summary(info["results"], header)
+    if args.out:
+        tmp = args.out.with_name(f".{args.out.name}.tmp")
+        tmp.write_text(json.dumps(info, indent=1, default=str))
+        tmp.replace(args.out)
+        print(f"wrote {args.out}")
+    return info["results"]
+
+
+if __name__ == "__main__":
+    main()
