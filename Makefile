@@ -6,9 +6,10 @@ VENV    ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.trackrl-installed
-# One torch thread on CPU (2 threads were 40x slower on the 2-core box); headless MuJoCo rendering.
+# One torch thread on CPU (2 threads were 40x slower on the 2-core box); headless MuJoCo rendering
+# through EGL (Mesa's software libEGL renders on a CPU box; MUJOCO_GL=osmesa needs libosmesa6).
 export OMP_NUM_THREADS ?= 1
-export MUJOCO_GL ?= osmesa
+export MUJOCO_GL ?= egl
 
 .PHONY: install test demo data predictor clean-outputs pictures
 
@@ -43,6 +44,6 @@ predictor: install
 clean-outputs:
 	rm -rf outputs multirun
 
-# Rendered pictures of the robots in their home pose (docs/robots/*.png; needs libosmesa6 on a headless box).
+# Rendered pictures of the robots in their home pose (docs/robots/*.png; headless: EGL, see MUJOCO_GL above).
 pictures: install
 	$(BIN)/python -m envs.robots.render

@@ -4,6 +4,7 @@
 #   python -m trackrl.run scale=gpu reward=dense           # 16k worlds on CUDA
 #   python -m trackrl.run resume=true hydra.run.dir=<run folder>     # continue a killed run
 #   python -m trackrl.run -m reward=ours,dense,task seed=0,1,2       # one folder per job
+#   python -m trackrl.run scale=demo video=true video_interval=10    # + training videos (mp4, TensorBoard)
 # The source/preprocess/predictor groups are the ones of conf/predictor_train.yaml: the same cache
 # keys find (or build) the same stage-1/2 artifacts.
 defaults:
@@ -15,6 +16,7 @@ defaults:
   - sim: default
   - reward: ours
   - agent: ppo
+  - render: default      # offscreen rendering of the training videos (conf/render/default.yaml)
   - _self_
   - scale: null          # demo | gpu: size presets (override the values below)
 
@@ -26,8 +28,11 @@ episode_length: 600      # control steps (30 s at 20 Hz)
 resume: false            # true: continue from the newest model_<it>.pt in the run folder (hydra.run.dir)
 profile: false           # true: time env.step and Π_h with CUDA-synchronised timers (Perf/pi_h_share)
 eval:
-  steps: 100             # deterministic rollout after training, recorded in run.mcap (0: none)
-  worlds: 2              # worlds drawn on the Foxglove channels
+  steps: 100             # deterministic rollout from a reset after training, recorded in run.mcap (0: none)
+  worlds: 2              # worlds recorded (qpos, object poses, ...) and drawn on the Foxglove channels
+video: false             # true: videos/iter_<it>.mp4 + TensorBoard every video_interval iterations (render.world)
+video_interval: 50       # learning iterations between videos (mjlab's --video-interval, in iterations)
+video_length: 100        # env steps per video (5 s at 20 Hz)
 # stages 1-2, if their artifacts are missing (same meaning as in predictor_train.yaml)
 force: false
 progress: false

@@ -170,9 +170,9 @@ def write_human_motion(path: Path, source: dict, pre: dict, *, key: str, strict:
                 "goal": int(c.goal), "object_ids": [int(x) for x in c.object_ids],
                 "num_frames": c.num_frames, "fps": fps, "mirrored": bool(c.mirrored),
                 "source_start_frame": c.source_start_frame, "table_flipped": c.table_flipped,
-            }, log_time_ns=i, schema=schema.SEQUENCE_JSON_SCHEMA)
+            }, schema=schema.SEQUENCE_JSON_SCHEMA)
         summary["preprocess_s"] = round(time.perf_counter() - t0, 2)
-        w.write(schema.SUMMARY_TOPIC, summary, log_time_ns=0)
+        w.write(schema.SUMMARY_TOPIC, summary, schema=schema.SUMMARY_JSON_SCHEMA)
         _write_viz(w, clips[: int(pre["viz_sequences"])], dict(zip(ids, points)), fps)
     print(format_summary(summary))
 
@@ -202,10 +202,10 @@ def _concat(clips: list[Clip], splits: np.ndarray) -> dict[str, np.ndarray]:
 
 def _write_viz(w: ArtifactWriter, clips: list[Clip], clouds: dict, fps: float) -> None:
     """Fingertips, wrist and object clouds of a few clips, back to back at the control rate."""
-    frame = 0
+    frame, start = 0, w.timeline()
     for c in clips:
         for t in range(c.num_frames):
-            t_ns = int(round(frame / fps * 1e9))
+            t_ns = start + int(round(frame / fps * 1e9))
             ents = {"fingertips": (c.fingertips[t], (0.9, 0.2, 0.2, 1.0)),
                     "wrist": (c.wrist[t][None], (0.5, 0.5, 0.5, 1.0))}
             for k, oid in enumerate(c.object_ids):

@@ -24,7 +24,10 @@ surface z = 0, metres; :mod:`data_pipeline.frames`), sampled at the control rate
     ids             int64   [M]        DexYCB ids present in the data
     points          float32 [M, 100, 3] surface points in the object frame
                     (trackrl.objects.surface_points(name, 100, preprocess.points_seed, models_dir))
-* JSON channel ``/sequences``: one message per sequence, log time = index:
+Log times are wall-clock (see :mod:`trackrl.artifacts`): ``/sequences`` and ``/summary`` at writing,
+``/viz/scene`` after them at the control rate.
+
+* JSON channel ``/sequences``: one message per sequence:
     {index, name ("<subject>/<stamp>", "#<n>" appended when a long hand gap split it), subject,
      split ("train"|"val"), goal, object_ids, num_frames, fps, mirrored,
      source_start_frame (first kept source frame), table_flipped}
@@ -36,6 +39,8 @@ surface z = 0, metres; :mod:`data_pipeline.frames`), sampled at the control rate
 """
 
 from __future__ import annotations
+
+from trackrl.schemas import INT, INT_LIST, NUM, STR, STR_LIST, obj
 
 STAGE = "human_motion"
 SCHEMA_VERSION = 1
@@ -51,16 +56,15 @@ SUMMARY_TOPIC = "/summary"
 VIZ_TOPIC = "/viz/scene"
 FRAME_ID = "table"
 
-SEQUENCE_JSON_SCHEMA = {
-    "type": "object",
-    "properties": {
-        "index": {"type": "integer"}, "name": {"type": "string"}, "subject": {"type": "string"},
-        "split": {"enum": ["train", "val"]}, "goal": {"type": "integer"},
-        "object_ids": {"type": "array", "items": {"type": "integer"}},
-        "num_frames": {"type": "integer"}, "fps": {"type": "number"},
-        "mirrored": {"type": "boolean"}, "source_start_frame": {"type": "integer"},
-        "table_flipped": {"type": "boolean"},
-    },
-    "required": ["index", "name", "subject", "split", "goal", "object_ids", "num_frames", "fps",
-                 "mirrored"],
-}
+SEQUENCE_JSON_SCHEMA = obj({
+    "index": INT, "name": STR, "subject": STR, "split": {"enum": ["train", "val"]}, "goal": INT,
+    "object_ids": INT_LIST, "num_frames": INT, "fps": NUM, "mirrored": {"type": "boolean"},
+    "source_start_frame": INT, "table_flipped": {"type": "boolean"},
+}, required=["index", "name", "subject", "split", "goal", "object_ids", "num_frames", "fps", "mirrored"],
+    title="one clip of the human motion")
+SUMMARY_JSON_SCHEMA = obj({
+    "source": STR, "root": STR, "sequences_read": INT, "sequences_kept": INT, "sequences_skipped": INT,
+    "skipped": {"type": "object", "additionalProperties": INT}, "clips": INT, "frames": INT, "fps": NUM,
+    "seconds": NUM, "objects": INT, "mirrored": INT, "table_flipped_sequences": INT, "train_clips": INT,
+    "val_clips": INT, "val_groups": STR_LIST, "generation_s": NUM, "preprocess_s": NUM,
+}, title="stage-1 counts and timings")

@@ -3,11 +3,18 @@
 Inputs: ``obs`` [B, Dp] = the actor's 1-D observation groups concatenated in ``obs_groups.actor``
 order (normalised inside the graph with the saved empirical normaliser) and one input per cloud group
 (``cloud`` [B, O*P*3]); output ``actions`` [B, num_actions]. The batch axis is dynamic.
+
+Metadata (``metadata_props``, each value JSON; :func:`policy_metadata`, as mjlab attaches to its
+exported policies): ``observation_layout`` (per actor group its slices: name, start, size, unit),
+``joint_names`` / ``actuator_names`` (action order), ``default_joint_pos``, ``action_scaling`` (how an
+action in [-1, 1] becomes servo targets: arm ``delta`` = arm_speed x control_dt x a rad per step
+from the previous target, hand ``absolute`` = low + (a + 1) / 2 x (high - low)), ``control_dt``,
+``robot``, ``task``, ``obs_groups``.
 """
 
 from __future__ import annotations
 
-
+import json
 import os
 import warnings
 from pathlib import Path
@@ -15,9 +22,48 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from trackrl.errors import TrackrlError
 
-def export_actor_onnx(actor: torch.nn.Module, path: str | os.PathLike) -> Path:
-    """Write ``actor.as_onnx()`` to ``path`` (parent folders created); returns the path."""
+
+def policy_metadata(env, obs_groups: list[str]) -> dict:
+    """What a deployment needs to feed and read the exported actor (see module docstring)."""
+    from envs.observations import observation_sizes
+    from trackrl.objects import NUM_LABELS
+
+    r = env.robot
+    n_q, n_a = len(r.arm_joints) + len(r.hand_joints), int(env.num_actions)
+    policy = [("joint_pos", n_q, "rad"), ("joint_vel", n_q, "rad/s"), ("prev_action", n_a, "[-1, 1]"),
+              ("palm_pos", 3, "m, table frame"), ("palm_quat", 4, "w x y z"),
+              ("goal_label_onehot", NUM_LABELS, "0 none, 1..21 DexYCB ids")]
+    layout, start = {"policy": []}, 0
+    for name, size, unit in policy:
+        layout["policy"].append({"name": name, "start": start, "size": size, "unit": unit})
+        start += size
+    o, p = (int(v) for v in env.object_clouds.shape[1:3])
+    layout["cloud"] = [{"name": "object_clouds", "start": 0, "size": o * p * 3, "shape": [o, p, 3],
+                        "unit": "m, table frame, object-major"}]
+    if start != observation_sizes(env)["policy"]:
+        raise TrackrlError(f"policy_metadata: layout of {start} values, the env's policy group has "
+                           f"{observation_sizes(env)['policy']} (out of step with envs/observations.py)")
+    rng = r.ctrl_range
+    n_arm = len(r.arm_actuators)
+    qadr = env.robot_qadr.cpu().numpy()
+    return {
+        "obs_groups": list(obs_groups), "observation_layout": {g: layout[g] for g in obs_groups if g in layout},
+        "joint_names": r.arm_joints + r.hand_joints, "actuator_names": r.actuators,
+        "default_joint_pos": [float(v) for v in env.home_qpos.cpu().numpy()[qadr]],
+        "action_scaling": {
+            "arm": {"mode": "delta", "actuators": r.arm_actuators, "rad_per_step": float(r.arm_speed) * float(env.control_dt),
+                    "low": rng[:n_arm, 0].tolist(), "high": rng[:n_arm, 1].tolist()},
+            "hand": {"mode": "absolute", "actuators": r.hand_actuators,
+                     "low": rng[n_arm:, 0].tolist(), "high": rng[n_arm:, 1].tolist()}},
+        "control_dt": float(env.control_dt), "robot": r.name, "task": env.task.name,
+    }
+
+
+def export_actor_onnx(actor: torch.nn.Module, path: str | os.PathLike, metadata: dict | None = None) -> Path:
+    """Write ``actor.as_onnx()`` to ``path`` (parent folders created), with ``metadata`` (values
+    JSON-encoded) in the model's ``metadata_props``; returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     model = actor.as_onnx(verbose=False)
@@ -31,8 +77,21 @@ def export_actor_onnx(actor: torch.nn.Module, path: str | os.PathLike) -> Path:
                           dynamic_axes=dynamic, dynamo=False)
     import onnx
 
-    onnx.checker.check_model(onnx.load(str(path)))
+    model_proto = onnx.load(str(path))
+    for key, value in (metadata or {}).items():
+        model_proto.metadata_props.add(key=key, value=json.dumps(value))
+    onnx.checker.check_model(model_proto)
+    tmp = path.with_name(f".{path.name}.tmp")
+    onnx.save(model_proto, str(tmp))
+    os.replace(tmp, path)
     return path
+
+
+def onnx_metadata(path: str | os.PathLike) -> dict:
+    """The exported actor's metadata (JSON-decoded)."""
+    import onnx
+
+    return {p.key: json.loads(p.value) for p in onnx.load(str(path)).metadata_props}
 
 
 def run_onnx(path: str | os.PathLike, inputs: dict[str, np.ndarray]) -> np.ndarray:

@@ -5,8 +5,11 @@ SCHEMA (version 1), on top of the common layout of :mod:`trackrl.artifacts`:
 metadata ``trackrl``
     ``config``    the run's resolved Hydra config
     ``upstream``  ``{"predictor": <sha256 of the stage-2 predictor.mcap>}`` (empty for reward=task/dense)
-JSON channels
-    ``/train/iteration``  one message per learning iteration, log time = iteration index:
+Log times are wall-clock ns (:mod:`trackrl.artifacts`): each iteration when it was logged, the eval
+rollout after the last one at its control rate, the summaries after that.
+
+JSON channels (schemas: ``ITERATION_SCHEMA``, ``EVAL_SUMMARY_SCHEMA``, ``RUN_SUMMARY_SCHEMA``)
+    ``/train/iteration``  one message per learning iteration (``wall_time``: Unix seconds):
         ``iteration``, ``agent_steps`` (env transitions so far, all worlds), ``steps_per_s``
         (rsl-rl's collection+learning throughput, all torchrun ranks), ``env_steps_per_s``
         (world-steps/s of rank 0's env.step alone, end to end incl. Π_h), ``pi_h_share`` / ``pi_h_ms_per_step`` (only with
@@ -16,26 +19,30 @@ JSON channels
         ``log`` {every extras["log"] key: mean over the iteration} — the per-term returns
         (``Episode_Reward/<term>`` or whatever the env's reward manager logs), ``/track/r_track``,
         ``/track/pred_err_mm``.
-    ``/eval/summary``     one message: ``steps``, ``worlds``, ``mean_reward``, ``success_rate``,
-        ``pred_err_mm`` (mean Π_h error over the rollout, null without a tracking term).
+    ``/eval/summary``     one message: ``steps``, ``worlds``, ``from_reset``, ``mean_reward``,
+        ``success_rate``, ``pred_err_mm`` (mean Π_h error over the rollout, null without a tracking term).
     ``/run/summary``      one message: ``iterations``, ``learning_rate``, ``agent_steps``,
         ``wall_s``, ``run_dir``, ``onnx`` (file name), ``resumed_from`` (iteration or null),
         ``device``, ``predictor_artifact`` (path of the predictor.mcap the tracking term used, or null),
         ``world_size`` (torchrun processes, 1 GPU each; ``agent_steps`` counts all of them).
-Foxglove channels (log time = eval step x control dt, in ns; frame ``table``)
-    ``/eval/scene``       ``foxglove.SceneUpdate`` per eval step: per world ``w`` an entity
-        ``world<w>/fingertips`` (robot's mapped fingertips kʳ, blue spheres, 1.5 cm) and
-        ``world<w>/prediction`` (Π_h's k̂ʰ for the same step, orange spheres), worlds side by side
-        offset by ``world_spacing`` m along y.
-    ``/eval/objects``     ``foxglove.PointCloud`` per eval step: the present objects' clouds of the
-        shown worlds (float32 x, y, z), same offsets.
+Foxglove channels of the evaluation rollout (:mod:`runners.rollout`: deterministic, from a reset;
+one message per step, the shown worlds side by side ``world_spacing`` m apart along y; frames of
+:mod:`trackrl.foxglove_scene`; the layout ``docs/foxglove_layout.json`` shows them)
+    ``/eval/model``       ``foxglove.SceneUpdate``: the scene's bodies (robot, table, objects as
+        meshes, drawer, bin) as frame-locked entities, at the first step and again for an object
+        slot whose mesh changed (a world reset mid-rollout).
+    ``/eval/tf``          ``foxglove.FrameTransforms``: table -> world<w> -> world<w>/<body>.
+    ``/eval/scene``       ``foxglove.SceneUpdate``: per world ``w`` entities ``world<w>/fingertips``
+        (robot's mapped fingertips kʳ, blue spheres, 1.5 cm) and ``world<w>/prediction`` (Π_h's k̂ʰ
+        for the same step, orange spheres), frame ``table``.
+    ``/eval/objects``     ``foxglove.PointCloud``: the present objects' clouds of the shown worlds.
 Attachments
     ``actor.pt``     ``{"state_dict", "obs_groups", "num_actions", "class_name", "config"}``
                      (the final actor, incl. its observation normaliser)
     ``policy.onnx``  the same actor exported by :mod:`runners.export`
-    ``eval.npz``     ``fingertips`` [T, W, 5, 3], ``prediction`` [T, W, 5, 3], ``clouds``
-                     [T, W, O, P, 3], ``object_mask`` [T, W, O], ``reward`` [T, W],
-                     ``rewarded`` [5], ``dt`` []
+    ``eval.npz``     the rollout's arrays (:mod:`runners.rollout`): ``fingertips``, ``prediction``,
+                     ``clouds``, ``object_mask``, ``reward``, ``done``, ``qpos``, ``mocap_pos/quat``,
+                     ``object_pos/quat``, the object slots' ``geom_*``, ``rewarded``, ``dt``
 """
 
 from __future__ import annotations
@@ -46,17 +53,34 @@ from pathlib import Path
 import numpy as np
 
 from trackrl.artifacts import ArtifactWriter
+from trackrl.foxglove import FINGERTIPS_RGBA, PREDICTION_RGBA
+from trackrl.schemas import ANY_MAP, BOOL, INT, INT_OR_NULL, NUM, NUM_MAP, NUM_OR_NULL, STR, STR_OR_NULL, obj
 
 STAGE = "run"
 SCHEMA_VERSION = 1
 ITERATION_TOPIC = "/train/iteration"
+ROLLOUT_TOPICS = ("/eval/model", "/eval/tf", "/eval/scene", "/eval/objects")
+
+ITERATION_SCHEMA = obj({
+    "iteration": INT, "agent_steps": INT, "wall_time": NUM, "collect_s": NUM, "learn_s": NUM,
+    "steps_per_s": NUM, "env_steps_per_s": NUM_OR_NULL, "pi_h_share": NUM, "pi_h_ms_per_step": NUM,
+    "learning_rate": NUM, "action_std": NUM, "loss": NUM_MAP, "success_rate": NUM_OR_NULL,
+    "mean_return": NUM, "mean_episode_length": NUM, "log": NUM_MAP,
+}, required=["iteration", "agent_steps", "wall_time", "learning_rate", "action_std", "loss", "log"],
+    title="one PPO learning iteration")
+EVAL_SUMMARY_SCHEMA = obj({"steps": INT, "worlds": INT, "from_reset": BOOL, "mean_reward": NUM_OR_NULL,
+                           "success_rate": NUM_OR_NULL, "pred_err_mm": NUM_OR_NULL},
+                          title="the deterministic evaluation rollout")
+RUN_SUMMARY_SCHEMA = obj({
+    "iterations": INT, "learning_rate": NUM, "agent_steps": INT, "world_size": INT, "wall_s": NUM,
+    "run_dir": STR, "onnx": STR, "resumed_from": INT_OR_NULL, "stopped_early": STR_OR_NULL,
+    "device": STR, "predictor_artifact": STR_OR_NULL, "videos": {"type": "array", "items": STR},
+    "policy": ANY_MAP,
+}, required=["iterations", "learning_rate", "agent_steps", "world_size", "wall_s", "run_dir", "onnx",
+             "resumed_from", "stopped_early", "device", "predictor_artifact"], title="the run")
 
 
-FINGERTIPS_RGBA = (0.2, 0.45, 1.0, 1.0)
-PREDICTION_RGBA = (1.0, 0.55, 0.1, 0.9)
-
-
-def _scene(arrays: dict, t: int, spacing: float, timestamp_ns: int):
+def _markers(arrays: dict, t: int, spacing: float, timestamp_ns: int):
     from trackrl.foxglove import scene_update
 
     entities = {}
@@ -77,29 +101,56 @@ def _cloud(arrays: dict, t: int, spacing: float, timestamp_ns: int):
     return point_cloud(timestamp_ns, np.concatenate(pts).astype(np.float32) if pts else np.zeros((0, 3), np.float32))
 
 
+def write_rollout(w: ArtifactWriter, arrays: dict, model, spacing: float) -> None:
+    """The rollout's Foxglove channels (``ROLLOUT_TOPICS``) from the recorded arrays; ``model``: the
+    env's ``mj_model`` (None: markers and clouds only)."""
+    from envs.replay import VARIANT_FIELDS, HostReplay
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from trackrl.foxglove_scene import body_entities, drawn_bodies, frame_transforms
+
+    start, dt_ns = w.timeline(), int(round(float(arrays["dt"]) * 1e9))
+    replay = HostReplay(model, arrays["variant_geoms"]) if model is not None else None
+    bodies = drawn_bodies(replay.model) if replay else []
+    slot_bodies = sorted({int(replay.model.geom_bodyid[g]) for g in arrays["variant_geoms"]} & set(bodies)) if replay else []
+    shown = {}
+    for t in range(arrays["fingertips"].shape[0]):
+        t_ns = start + t * dt_ns
+        if replay is not None:
+            xpos, xquat, update = {}, {}, SceneUpdate()
+            for wi in range(arrays["qpos"].shape[1]):
+                replay.pose(arrays, t, wi)
+                xpos[wi], xquat[wi] = replay.frames()
+                key = b"".join(arrays[f][t, wi].tobytes() for f in VARIANT_FIELDS)
+                if wi not in shown or shown[wi] != key:   # the scene once, then slots whose mesh changed
+                    update.entities.extend(body_entities(replay.model, wi, bodies if wi not in shown else slot_bodies,
+                                                         t_ns).entities)
+                    shown[wi] = key
+            if len(update.entities):
+                w.write_proto("/eval/model", update, log_time_ns=t_ns)
+            w.write_proto("/eval/tf", frame_transforms(replay.model, xpos, xquat, spacing, bodies, t_ns), log_time_ns=t_ns)
+        w.write_proto("/eval/scene", _markers(arrays, t, spacing, t_ns), log_time_ns=t_ns)
+        w.write_proto("/eval/objects", _cloud(arrays, t, spacing, t_ns), log_time_ns=t_ns)
+
+
 def write_run_artifact(path: str | os.PathLike, *, config: dict, upstream: dict, curves: list[dict],
                        summary: dict, eval_arrays: dict | None, eval_summary: dict | None,
-                       actor_blob: dict, onnx_path: str | os.PathLike | None,
+                       actor_blob: dict, onnx_path: str | os.PathLike | None, scene_model=None,
                        world_spacing: float = 1.2) -> Path:
-    """Write the run artifact atomically (see SCHEMA)."""
+    """Write the run artifact atomically (see SCHEMA). ``scene_model``: the env's ``mj_model`` for
+    the Foxglove scene of the eval rollout."""
     with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION, config=config,
                         upstream=upstream) as w:
         for row in curves:
-            w.write(ITERATION_TOPIC, row, log_time_ns=int(row["iteration"]))
+            when = int(row["wall_time"] * 1e9) if "wall_time" in row else None   # rows of older checkpoints: now
+            w.write(ITERATION_TOPIC, row, log_time_ns=when, schema=ITERATION_SCHEMA)
         if eval_arrays is not None:
-            dt_ns = int(round(float(eval_arrays["dt"]) * 1e9))
-            for t in range(eval_arrays["fingertips"].shape[0]):
-                w.write_proto("/eval/scene", _scene(eval_arrays, t, world_spacing, t * dt_ns), log_time_ns=t * dt_ns)
-                w.write_proto("/eval/objects", _cloud(eval_arrays, t, world_spacing, t * dt_ns), log_time_ns=t * dt_ns)
+            write_rollout(w, eval_arrays, scene_model, world_spacing)
             w.attach_arrays("eval.npz", eval_arrays)
         if eval_summary is not None:
-            w.write("/eval/summary", eval_summary)
-        w.write("/run/summary", summary)
+            w.write("/eval/summary", eval_summary, schema=EVAL_SUMMARY_SCHEMA)
+        w.write("/run/summary", summary, schema=RUN_SUMMARY_SCHEMA)
         w.attach_torch("actor.pt", actor_blob)
         if onnx_path is not None:
             with open(onnx_path, "rb") as f:
                 w.attach("policy.onnx", f.read(), "application/onnx")
     return Path(path)
-
-
-

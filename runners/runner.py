@@ -98,7 +98,7 @@ class CurveLogger(Logger):
 
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
-        row = {"iteration": int(it),
+        row = {"iteration": int(it), "wall_time": time.time(),   # run.mcap's log time for the row
                "agent_steps": int((it + 1) * self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size),
                "collect_s": float(collect_time), "learn_s": float(learn_time),
                # all ranks' transitions (as agent_steps): ranks wait for each other in every update
@@ -195,6 +195,7 @@ class InstrumentedEnv(VecEnv):
         self.step_seconds = 0.0
         self.steps = 0
         self._cuda = str(env.device).startswith("cuda")
+        self.step_hooks: list = []   # fn(env) after every step (the training videos record with one)
 
     def __getattr__(self, name):  # everything else (num_envs, cfg, keypoints, ...) is the env's
         return getattr(self._env, name)
@@ -229,6 +230,8 @@ class InstrumentedEnv(VecEnv):
         self.steps += 1
         if self.tracking is not None and self.tracking.log:
             extras.setdefault("log", {}).update(self.tracking.log)
+        for hook in self.step_hooks:
+            hook(rewards, dones)
         return obs, rewards, dones, extras
 
     def perf(self) -> dict:

@@ -9,8 +9,12 @@ Order of work:
 3. Build :class:`~runners.runner.TrackrlRunner` (rsl-rl OnPolicyRunner + PPO with the per-robot lr
    cap) with TensorBoard logs and ``model_<it>.pt`` checkpoints in the run folder; ``resume=true``
    loads the newest checkpoint there; learn up to ``agent.max_iterations``.
-4. Roll the deterministic policy out for ``eval.steps`` steps, export the actor to ONNX, write
-   ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
+4. Reset the worlds and roll the deterministic policy out for ``eval.steps`` steps (recorded:
+   :mod:`runners.rollout`), export the actor to ONNX (with the observation layout, joint names and
+   action scaling as metadata), write ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
+
+``video=true`` records ``video_length`` training steps every ``video_interval`` iterations
+(:mod:`runners.training_video`): ``videos/iter_<it>.mp4`` and TensorBoard.
 
 Under ``torchrun`` (:mod:`runners.distributed`): each rank runs all of this on ``cuda:LOCAL_RANK`` with
 its own seed; rank 0 does steps 1-2 first (building missing artifacts), and alone writes step 4's
@@ -30,7 +34,8 @@ from omegaconf import DictConfig
 
 from runners import distributed
 from runners.distributed import RankInfo, rank_seed, writer_first
-from runners.export import export_actor_onnx
+from runners.export import export_actor_onnx, policy_metadata
+from runners.rollout import rollout
 from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, latest_checkpoint, train_cfg_from
 from runners.tracking import TrackingReward
@@ -126,38 +131,12 @@ def tracking_artifact(reward: dict) -> str | None:
     return None
 
 
-@torch.inference_mode()
 def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingReward | None, steps: int,
-             worlds: int, dt: float) -> tuple[dict, dict]:
-    """Deterministic rollout from the env's current state; arrays for the first ``worlds`` worlds."""
+             worlds: int) -> tuple[dict, dict]:
+    """Deterministic rollout from a reset of every world (:func:`runners.rollout.rollout`); the
+    recorded arrays of the first ``worlds`` worlds and the summary."""
     policy = runner.get_inference_policy(device=runner.device)
-    obs = env.get_observations().to(runner.device)
-    w = min(worlds, env.num_envs)
-    rec = {k: [] for k in ("fingertips", "prediction", "clouds", "object_mask", "reward")}
-    rewards, successes = [], []
-    for _ in range(steps):
-        obs, rew, dones, extras = env.step(policy(obs).to(env.device))
-        obs = obs.to(runner.device)
-        rec["fingertips"].append(env.keypoints[:w].float().cpu().numpy())
-        pred = tracking.prediction[:w] if tracking is not None else env.keypoints[:w] * float("nan")
-        rec["prediction"].append(pred.float().cpu().numpy())
-        rec["clouds"].append(env.object_clouds[:w].float().cpu().numpy())
-        rec["object_mask"].append(env.object_mask[:w].cpu().numpy())
-        rec["reward"].append(rew[:w].float().cpu().numpy())
-        rewards.append(float(rew.float().mean()))
-        ended = int(dones.sum())
-        if ended and "Episode/success" in extras.get("log", {}):   # mean over the episodes ended now
-            successes += [float(extras["log"]["Episode/success"])] * ended
-    arrays = {k: np.stack(v) for k, v in rec.items()}
-    arrays["rewarded"] = torch.as_tensor(env.keypoint_rewarded).cpu().numpy()
-    arrays["dt"] = np.asarray(dt, dtype=np.float64)
-    err = None
-    if tracking is not None:
-        rew_slots = arrays["rewarded"].astype(bool)
-        err = float(np.linalg.norm(arrays["prediction"] - arrays["fingertips"], axis=-1)[..., rew_slots].mean() * 1000)
-    summary = {"steps": steps, "worlds": env.num_envs, "mean_reward": float(np.mean(rewards)) if rewards else None,
-               "success_rate": float(np.mean(successes)) if successes else None, "pred_err_mm": err}
-    return arrays, summary
+    return rollout(policy, env, tracking, steps, worlds, runner.device)
 
 
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
@@ -206,6 +185,14 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
         resumed_from = start - 1
     total = int(agent["max_iterations"])
     iterations, stopped = max(total, start), None
+    video = None
+    if c["video"] and rank.is_writer:
+        from runners.training_video import TrainingVideo
+
+        video = TrainingVideo(ienv, tracking, run_dir=run_dir, interval=int(c["video_interval"]),
+                              length=int(c["video_length"]), steps_per_iteration=int(agent["num_steps_per_env"]),
+                              start_iteration=start, render=c["render"], writer=lambda: runner.logger.writer)
+        ienv.step_hooks.append(video)
     if agent.get("max_minutes") is not None:  # wall-clock budget for the learning iterations
         runner.logger.deadline = time.time() + 60.0 * float(agent["max_minutes"])
     if total - start > 0:
@@ -232,13 +219,16 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                          learning_rate=float(runner.alg.learning_rate), curves=list(runner.curves),
                          resumed_from=resumed_from)
 
+    if video is not None:   # a clip cut short by the end of training is still written
+        ienv.step_hooks.remove(video)
+        video.flush()
     ev = c.get("eval", {}) or {}
     arrays, eval_summary = (None, None)
     if int(ev.get("steps", 0)) > 0:
-        arrays, eval_summary = evaluate(runner, ienv, tracking, int(ev["steps"]), int(ev.get("worlds", 2)),
-                                        float(env.control_dt))
+        arrays, eval_summary = evaluate(runner, ienv, tracking, int(ev["steps"]), int(ev.get("worlds", 2)))
     actor = runner.alg.get_policy()
-    onnx_path = export_actor_onnx(actor, run_dir / "policy.onnx")
+    metadata = policy_metadata(env, runner.cfg["obs_groups"]["actor"])
+    onnx_path = export_actor_onnx(actor, run_dir / "policy.onnx", metadata=metadata)
     actor_blob = {"state_dict": {k: v.detach().cpu() for k, v in actor.state_dict().items()},
                   "obs_groups": runner.cfg["obs_groups"]["actor"], "num_actions": int(env.num_actions),
                   "class_name": agent["actor"]["class_name"], "config": agent["actor"]}
@@ -247,11 +237,13 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                "world_size": rank.world_size,
                "wall_s": time.time() - started, "run_dir": str(run_dir), "onnx": onnx_path.name,
                "resumed_from": resumed_from, "stopped_early": stopped, "device": device,
-               "predictor_artifact": tracking_artifact(reward)}
+               "predictor_artifact": tracking_artifact(reward),
+               "videos": [str(p.relative_to(run_dir)) for p in (video.written if video else [])],
+               "policy": metadata}
     config = c
     artifact = write_run_artifact(run_dir / "run.mcap", config=config, upstream=upstream, curves=runner.curves,
                                   summary=summary, eval_arrays=arrays, eval_summary=eval_summary,
-                                  actor_blob=actor_blob, onnx_path=onnx_path)
+                                  actor_blob=actor_blob, onnx_path=onnx_path, scene_model=env.mj_model)
     close = getattr(env, "close", None)
     if callable(close):
         close()

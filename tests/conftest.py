@@ -1,4 +1,5 @@
-"""Shared test setup: one CPU thread, and a small synthetic human_motion artifact (session scope).
+"""Shared test setup: one CPU thread, headless MuJoCo rendering (EGL unless MUJOCO_GL is set), and a
+small synthetic human_motion artifact (session scope).
 
 Fixtures other stages' tests reuse:
   human_motion_overrides  Hydra overrides of the ``data_pipeline`` config for the small data set
@@ -8,6 +9,10 @@ Fixtures other stages' tests reuse:
 import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+from trackrl.stage import headless_gl  # noqa: E402
+
+headless_gl()  # before anything imports mujoco
 
 import pytest  # noqa: E402
 

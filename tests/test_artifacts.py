@@ -14,17 +14,22 @@ import pytest
 from trackrl import foxglove
 from trackrl.artifacts import Artifact, ArtifactWriter, artifact_path, cache_key, cached
 from trackrl.errors import ArtifactError
+from trackrl.schemas import INT, INT_LIST, STR, obj
+
+NUMBERS = obj({"i": INT, "arr": INT_LIST})
 
 
 def _write(path: Path, **kw) -> Path:
     with ArtifactWriter(path, stage=kw.get("stage", "demo"), schema_version=kw.get("version", 3),
                         config={"a": 1, "nested": {"b": [1, 2]}}, upstream={"up": "abc"},
                         key="k1") as w:
+        t0 = w.timeline()
         for i in range(5):
-            w.write("/numbers", {"i": i, "arr": np.arange(i)}, log_time_ns=i * 10)
-        w.write("/other", {"text": "hello"})
+            w.write("/numbers", {"i": i, "arr": np.arange(i)}, log_time_ns=t0 + i * 10, schema=NUMBERS)
+        w.write("/other", {"text": "hello"}, schema=obj({"text": STR}))
+        t = w.timeline()
         w.write_proto("/viz/scene", foxglove.scene_update(
-            7, {"tips": (np.eye(3), (1.0, 0.0, 0.0, 1.0))}, 0.01))
+            t, {"tips": (np.eye(3), (1.0, 0.0, 0.0, 1.0))}, 0.01), log_time_ns=t)
         w.attach_arrays("data.npz", {"x": np.arange(6, dtype=np.float32).reshape(2, 3),
                                      "ids": np.array([3, 1], np.int64)})
         w.attach_torch("weights.pt", {"w": __import__("torch").ones(2, 2)})
@@ -84,7 +89,7 @@ def test_exception_inside_writer_leaves_nothing(tmp_path):
     with pytest.raises(RuntimeError):
         with ArtifactWriter(tmp_path / "demo.mcap", stage="demo", schema_version=1,
                             config={}) as w:
-            w.write("/x", {"i": 1})
+            w.write("/x", {"i": 1}, schema=obj({"i": INT}))
             raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
 
@@ -92,10 +97,11 @@ def test_exception_inside_writer_leaves_nothing(tmp_path):
 WRITER = textwrap.dedent("""
     import sys, numpy as np
     from trackrl.artifacts import ArtifactWriter
+    from trackrl.schemas import INT, obj
     with ArtifactWriter(sys.argv[1], stage="demo", schema_version=1, config={}) as w:
         w.attach_arrays("big.npz", {"x": np.random.default_rng(0).random((200, 1000))})
         for i in range(10 ** 9):
-            w.write("/tick", {"i": i})
+            w.write("/tick", {"i": i}, schema=obj({"i": INT}))
             if i == 1000:
                 print("writing", flush=True)
 """)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from runners.run_artifact import write_run_artifact
+from runners.run_artifact import ITERATION_SCHEMA, write_run_artifact
 from trackrl.artifacts import ArtifactWriter
 from trackrl.errors import DataError
 from trackrl.report import curves, load_run, main, method_of, write_report
@@ -74,7 +74,7 @@ def test_failed_and_incomplete_runs_are_listed(sweep):
     (truncated / "run.mcap").write_bytes(good.read_bytes()[:-100])
     other = sweep / "7-amp-seed3"
     with ArtifactWriter(other / "run.mcap", stage="run", schema_version=2, config={}) as w:
-        w.write("/train/iteration", {"iteration": 0})
+        w.write("/train/iteration", {"iteration": 0}, schema=ITERATION_SCHEMA)
     rep = write_report(sweep)
     reasons = {f.run_dir.name: f.reason for f in rep.failed}
     assert set(reasons) == {"4-amp-seed0", "6-amp-seed2", "7-amp-seed3"}

@@ -11,8 +11,13 @@ its module, next to the code that writes them, as ``SCHEMA`` text):
     ``key``             the cache key the artifact is stored under (see :func:`cache_key`)
     ``git_rev``         the project's git revision (``-dirty`` if the tree had changes)
     ``created``         ISO-8601 UTC creation time
-* typed messages: JSON channels (``message_encoding=json``, ``schema_encoding=jsonschema``) for
-  data that people or scripts read, protobuf channels with Foxglove schemas for visualisation.
+* typed messages: JSON channels (``message_encoding=json``, ``schema_encoding=jsonschema``, each
+  with the JSON Schema its writer declares) for data that people or scripts read, protobuf channels
+  with Foxglove schemas for visualisation.
+* log times are wall-clock nanoseconds since the Unix epoch and never decrease in file order: a
+  message without an explicit time gets "now" (or just after the previous message); a replay
+  (a rollout, a clip) is laid out from :meth:`ArtifactWriter.timeline` at its own rate, and what
+  follows it comes after its end. :mod:`trackrl.mcap_check` checks all of this on any file.
 * attachments for binary blobs: ``*.npz`` (``application/x-npz``, numpy ``savez``) for arrays,
   ``*.pt`` (``application/x-torch``, ``torch.save``) for weights.
 
@@ -33,6 +38,7 @@ import io
 import json
 import os
 import subprocess
+import time
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,6 +109,7 @@ class ArtifactWriter:
         self._json_channels: dict[str, int] = {}
         self._proto_channels: dict[str, tuple[int, str]] = {}
         self._seq = 0
+        self._last_ns = 0
         meta = {
             "stage": stage, "schema_version": int(schema_version), "config": config,
             "upstream": upstream or {}, "key": key, "git_rev": git_revision(),
@@ -112,17 +119,19 @@ class ArtifactWriter:
         self._done = False
 
     # -- messages -----------------------------------------------------------------------------
-    def write(self, topic: str, obj: dict, *, log_time_ns: int | None = None,
-              schema: dict | None = None) -> None:
-        """A JSON message on ``topic``; ``schema`` (JSON Schema) is registered with the channel."""
+    def write(self, topic: str, obj: dict, *, schema: dict, log_time_ns: int | None = None) -> None:
+        """A JSON message on ``topic``; ``schema`` (the channel's JSON Schema) is registered with the
+        channel's first message (later messages on the topic must fit the same schema)."""
         if topic not in self._json_channels:
+            if not schema.get("properties") and schema.get("type") == "object":
+                raise ArtifactError(f"{self.path}: topic {topic}: a JSON channel needs a schema that "
+                                    f"names its fields, not a bare {{'type': 'object'}}")
             sid = self._w.register_schema(name=topic.strip("/").replace("/", "."),
-                                          encoding="jsonschema",
-                                          data=json.dumps(schema or {"type": "object"}).encode())
+                                          encoding="jsonschema", data=json.dumps(schema).encode())
             self._json_channels[topic] = self._w.register_channel(topic=topic,
                                                                   message_encoding="json",
                                                                   schema_id=sid)
-        self._add(self._json_channels[topic], json.dumps(obj, default=_json_default).encode(),
+        self._add(topic, self._json_channels[topic], json.dumps(obj, default=_json_default).encode(),
                   log_time_ns)
 
     def write_proto(self, topic: str, message: Any, *, log_time_ns: int | None = None) -> None:
@@ -137,17 +146,29 @@ class ArtifactWriter:
         cid, registered = self._proto_channels[topic]
         if registered != name:
             raise ArtifactError(f"{self.path}: topic {topic} carries {registered}, not {name}")
-        self._add(cid, message.SerializeToString(), log_time_ns)
+        self._add(topic, cid, message.SerializeToString(), log_time_ns)
 
-    def _add(self, channel_id: int, data: bytes, log_time_ns: int | None) -> None:
-        t = self._seq if log_time_ns is None else int(log_time_ns)
+    def timeline(self) -> int:
+        """The wall-clock time (ns) a replay written now starts at: now, or after the last message."""
+        return max(time.time_ns(), self._last_ns)
+
+    def _add(self, topic: str, channel_id: int, data: bytes, log_time_ns: int | None) -> None:
+        if log_time_ns is None:  # now, strictly after what came before
+            t = max(time.time_ns(), self._last_ns + 1)
+        else:
+            t = int(log_time_ns)
+            if t < self._last_ns:
+                raise ArtifactError(f"{self.path}: topic {topic}: log time {t} ns is before the previous "
+                                    f"message's ({self._last_ns} ns); log times must not decrease")
+        self._last_ns = t
         self._w.add_message(channel_id=channel_id, log_time=t, publish_time=t, data=data,
                             sequence=self._seq)
         self._seq += 1
 
     # -- attachments --------------------------------------------------------------------------
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
-        self._w.add_attachment(create_time=0, log_time=0, name=name, media_type=media_type,
+        now = time.time_ns()
+        self._w.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type,
                                data=data)
 
     def attach_arrays(self, name: str, arrays: dict[str, np.ndarray]) -> None:

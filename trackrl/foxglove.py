@@ -14,6 +14,10 @@ import numpy as np
 
 Rgba = tuple[float, float, float, float]
 
+# The robot's mapped fingertips kʳ and Π_h's predictions k̂ʰ, in every viewer and video.
+FINGERTIPS_RGBA: Rgba = (0.2, 0.45, 1.0, 1.0)
+PREDICTION_RGBA: Rgba = (1.0, 0.55, 0.1, 0.9)
+
 # A few distinct colours for objects/entities, cycled by index.
 PALETTE: tuple[Rgba, ...] = ((0.12, 0.47, 0.71, 1.0), (1.0, 0.50, 0.05, 1.0),
                              (0.17, 0.63, 0.17, 1.0), (0.84, 0.15, 0.16, 1.0),

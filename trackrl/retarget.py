@@ -45,11 +45,16 @@ import torch
 
 from trackrl.artifacts import Artifact, ArtifactWriter, cache_key, cached
 from trackrl.errors import ConfigError, DataError
+from trackrl.schemas import INT, NUM, STR, obj
 from trackrl.stage import to_dict
 
 STAGE = "retargeted"
 SCHEMA_VERSION = 1
 DEMOS = "demos.npz"
+SEQUENCE_SCHEMA = obj({"index": INT, "num_frames": INT, "error_mm": NUM}, title="one retargeted sequence")
+SUMMARY_SCHEMA = obj({"robot": STR, "frames": INT, "sequences": INT,
+                      "error_mm": obj({"mean": NUM, "median": NUM, "p95": NUM, "max": NUM}),
+                      "iterations": INT, "wall_s": NUM}, title="fingertip error of the IK retargeting")
 IK_DEFAULTS = {"iterations": 1000, "lr": 0.05, "palm_weight": 0.02, "smooth_weight": 0.1,
                "chunk_frames": 20000}
 
@@ -225,8 +230,8 @@ def retargeted_artifact(cfg, *, force: bool | None = None, device: str | None = 
             w.attach("objects.npz", human.attachment(schema.OBJECTS_ATTACHMENT), "application/x-npz")
             for s, e in enumerate(demos["seq_error_mm"]):
                 w.write("/sequences", {"index": s, "num_frames": int(demos["seq_start"][s + 1] - demos["seq_start"][s]),
-                                       "error_mm": float(e)})
-            w.write("/summary", summary)
+                                       "error_mm": float(e)}, schema=SEQUENCE_SCHEMA)
+            w.write("/summary", summary, schema=SUMMARY_SCHEMA)
         print(f"[trackrl] retargeted {summary['sequences']} sequences to {robot.name}: fingertip error "
               f"{summary['error_mm']['mean']:.1f} mm mean, {summary['error_mm']['p95']:.1f} mm p95")
 

@@ -5,6 +5,7 @@
     python -m trackrl.run scale=gpu device=cuda reward=dense
     python -m trackrl.run resume=true hydra.run.dir=<run folder>        # continue a killed run
     python -m trackrl.run -m reward=ours,dense,task seed=0,1,2          # one folder per job
+    python -m trackrl.run scale=demo video=true video_interval=10      # + videos/iter_<it>.mp4, TensorBoard
     torchrun --nproc_per_node=2 -m trackrl.run device=cuda scale=gpu    # 2 GPUs (runners.distributed)
 
 Each run folder holds rsl-rl's TensorBoard logs, checkpoints ``model_<it>.pt``, ``policy.onnx`` and
@@ -13,11 +14,14 @@ Each run folder holds rsl-rl's TensorBoard logs, checkpoints ``model_<it>.pt``, 
 
 from __future__ import annotations
 
-import hydra
-from omegaconf import DictConfig
+from trackrl.stage import CONF_DIR, headless_gl, user_errors
 
-import runners.distributed  # noqa: F401  (registers the ${launch_time:} resolver of hydra.run.dir)
-from trackrl.stage import CONF_DIR, user_errors
+headless_gl()  # before mujoco is imported: video=true renders offscreen
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+import runners.distributed  # noqa: F401,E402  (registers the ${launch_time:} resolver of hydra.run.dir)
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="run", version_base="1.3")

@@ -13,6 +13,7 @@ A stage is a plain function ``run(cfg) -> result`` that tests call directly, wra
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -37,6 +38,15 @@ def setup_torch(device: str = "cpu") -> None:
 
     if str(device).startswith("cpu"):
         torch.set_num_threads(1)
+
+
+def headless_gl() -> str:
+    """MuJoCo's GL backend for offscreen rendering: ``MUJOCO_GL`` if set, else EGL when there is no
+    display (Mesa's software EGL on a CPU box, NVIDIA's on a GPU box). Call before mujoco is first
+    imported: MuJoCo reads the variable once."""
+    if not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "egl"
+    return os.environ.get("MUJOCO_GL", "glfw")
 
 
 def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:

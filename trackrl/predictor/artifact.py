@@ -13,6 +13,7 @@ SCHEMA. File ``<artifacts_dir>/predictor/<key>/predictor.mcap`` with key =
 * JSON ``/predictor/metrics``: one message: ``eval`` (see :mod:`trackrl.predictor.evaluate`:
   one_step_mm and drift_mm per method and fingertip), ``timing``, ``table`` (printed text).
 * JSON ``/predictor/train_log``: one message per epoch {epoch, step, train_loss, val_loss}.
+  (Log times are wall-clock, at writing; the rollouts follow at the data's frame rate.)
 * protobuf ``/predictor/rollouts`` (foxglove.SceneUpdate, frame "table"): validation sequences,
   true fingertips (green), one-step predictions (red) and object clouds.
 Next to the file: ``predictor_eval.png`` (error bars and drift curves) and ``checkpoint.pt``.
@@ -29,6 +30,7 @@ import torch
 from trackrl.artifacts import Artifact, ArtifactWriter, cache_key, cached
 from trackrl.errors import ArtifactError
 from trackrl.predictor.model import ModelConfig, Predictor
+from trackrl.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj
 
 STAGE = "predictor"
 SCHEMA_VERSION = 1
@@ -36,6 +38,15 @@ SCHEMA_VERSION = 1
 # so artifacts trained by older code are not mistaken for current ones
 MODEL_REVISION = 2
 PLOT_NAME = "predictor_eval.png"
+MODEL_CONFIG_SCHEMA = obj({"context": INT, "layers": INT, "heads": INT, "hidden": INT, "mlp_ratio": INT,
+                           "pointnet": INT_LIST, "max_objects": INT, "num_points": INT, "vocab": INT,
+                           "position": STR, "max_timestep": INT, "output": STR, "fps": NUM},
+                          title="Π_h's ModelConfig")
+METRICS_SCHEMA = obj({"eval": {**ANY_MAP, "properties": {"split": STR, "sequences": INT}},
+                      "timing": {**ANY_MAP, "additionalProperties": True}, "table": STR},
+                     title="validation errors (trackrl.predictor.evaluate), timings, printed table")
+TRAIN_LOG_SCHEMA = obj({"epoch": INT, "step": INT, "train_loss": NUM, "val_loss": NUM},
+                       required=["epoch", "step", "train_loss"], title="one training epoch")
 CHECKPOINT_NAME = "checkpoint.pt"
 
 
@@ -94,10 +105,10 @@ def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: st
                         key=key) as w:
         w.attach_torch("model.pt", {"model_config": cpu.cfg.to_dict(), "state_dict": cpu.state_dict()})
         w.attach_arrays("normalization.npz", cpu.normalization())
-        w.write("/predictor/model_config", cpu.cfg.to_dict())
-        w.write("/predictor/metrics", {"eval": metrics, "timing": timing, "table": table})
-        for i, h in enumerate(history):
-            w.write("/predictor/train_log", h, log_time_ns=i)
+        w.write("/predictor/model_config", cpu.cfg.to_dict(), schema=MODEL_CONFIG_SCHEMA)
+        w.write("/predictor/metrics", {"eval": metrics, "timing": timing, "table": table}, schema=METRICS_SCHEMA)
+        for h in history:
+            w.write("/predictor/train_log", h, schema=TRAIN_LOG_SCHEMA)
         _write_rollouts(w, viz, data.fps)
     plot(metrics, path.parent / PLOT_NAME, title=f"Π_h ({pcfg['model']['layers']} layers, "
                                                   f"hidden {pcfg['model']['hidden']})")
@@ -107,10 +118,10 @@ def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: st
 def _write_rollouts(w: ArtifactWriter, viz, fps: float) -> None:
     from trackrl import foxglove
 
-    frame = 0
+    frame, start = 0, w.timeline()
     for true, pred, clouds, mask in viz:
         for t in range(true.shape[0]):
-            t_ns = int(round(frame / fps * 1e9))
+            t_ns = start + int(round(frame / fps * 1e9))
             ents = {"true_fingertips": (true[t], (0.1, 0.8, 0.2, 1.0)),
                     "predicted_fingertips": (pred[t], (0.9, 0.1, 0.1, 1.0))}
             for k in np.nonzero(mask)[0]:
