@@ -16,8 +16,9 @@ Stage boundary (what rsl-rl and the PPO stage use)::
 
 Observation groups: :mod:`envs.observations`. Rewards: :mod:`envs.rewards`.
 
-Physics: ``sim.decimation`` mujoco-warp steps per control step, captured in one warp graph
-(``wp.ScopedCapture``; CPU and CUDA alike). Torch sees mjwarp arrays zero-copy (``wp.to_torch``).
+Physics: ``sim.decimation`` mujoco-warp steps per control step and a kinematics pass (so body and
+site poses are those of the new qpos), captured in one warp graph (``wp.ScopedCapture``; CPU and
+CUDA alike). Torch sees mjwarp arrays zero-copy (``wp.to_torch``).
 Contacts/constraints: ``sim.nconmax``/``sim.njmax`` per world. After every control step a world whose
 state is non-finite or whose constraint rows (``nefc > njmax``) or contacts overflowed is reset and
 counted in ``extras["log"]["Episode/nonfinite_resets"]``; it gets reward 0, and the observations
@@ -167,6 +168,11 @@ class TrackEnv(VecEnv):
     def _physics(self) -> None:
         for _ in range(self.decimation):
             mjw.step(self.m, self.d)
+        # mjw.step computes kinematics before it integrates, so after it xpos/site_xpos describe the
+        # state one substep back; refresh them so keypoints, palm and object poses match qpos
+        # (a recorded qpos then replays to the recorded fingertips). The dynamics are unchanged: the
+        # next step recomputes kinematics first anyway.
+        mjw.fwd_kinematics(self.m, self.d)
 
     def _bind_robot(self) -> None:
         r, m, dev = self.robot, self.mj_model, self.device

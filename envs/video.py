@@ -56,6 +56,8 @@ def render_frames(model, arrays: dict, cfg: dict) -> np.ndarray:
     replay = HostReplay(model, arrays["variant_geoms"])
     replay.model.vis.global_.offwidth = max(replay.model.vis.global_.offwidth, width)
     replay.model.vis.global_.offheight = max(replay.model.vis.global_.offheight, height)
+    replay.model.vis.headlight.ambient[:] = float(cfg["headlight"]["ambient"])
+    replay.model.vis.headlight.diffuse[:] = float(cfg["headlight"]["diffuse"])
     mk, cam_cfg = cfg["markers"], cfg["camera"]
     slots = arrays["rewarded"].astype(bool) if mk["rewarded_only"] else np.ones(arrays["fingertips"].shape[2], bool)
     try:

@@ -43,13 +43,14 @@ class Recorder:
 
     def record(self, reward: torch.Tensor, done: torch.Tensor) -> None:
         e, w = self.env, self.worlds
-        np_ = lambda x: x[:w].detach().float().cpu().numpy()
+        # copies: on CPU .cpu().numpy() of a float32 view would alias the live warp buffer
+        np_ = lambda x: np.array(x[:w].detach().float().cpu().numpy(), copy=True)
         rows = self.rows
         rows["fingertips"].append(np_(e.keypoints))
         pred = self.tracking.prediction if self.tracking is not None else e.keypoints * float("nan")
         rows["prediction"].append(np_(pred))
         rows["clouds"].append(np_(e.object_clouds))
-        rows["object_mask"].append(e.object_mask[:w].cpu().numpy())
+        rows["object_mask"].append(np.array(e.object_mask[:w].cpu().numpy(), copy=True))
         rows["reward"].append(np_(reward))
         rows["done"].append(done[:w].cpu().numpy().astype(bool))
         rows["qpos"].append(np_(e.qpos))
@@ -59,7 +60,7 @@ class Recorder:
         rows["object_quat"].append(np_(e.task.object_quat))
         for f in VARIANT_FIELDS:
             view = e.model_view(f)[:w, self.geoms]
-            rows[f].append(view.cpu().numpy().astype(np.int32 if f == "geom_dataid" else np.float32))
+            rows[f].append(np.array(view.cpu().numpy(), dtype=np.int32 if f == "geom_dataid" else np.float32))
 
     def __len__(self) -> int:
         return len(self.rows["qpos"])

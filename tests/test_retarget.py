@@ -65,6 +65,13 @@ def test_cached_by_robot_and_config(retargeted, human_motion_overrides):
     assert len({a.path for a in retargeted.values()}) == 3
 
 
+def test_retargeted_mcap_passes_the_structural_check(retargeted):
+    from trackrl.mcap_check import check_mcap
+
+    report = check_mcap(retargeted["allegro"].path)     # schemas, wall-clock increasing log times
+    assert report["stage"] == "retargeted" and report["channels"]["/summary"] == 1
+
+
 def test_joint_map_limits_and_round_trip():
     import torch
     from envs.robots import load_robot

@@ -4,6 +4,7 @@
 width: 640
 height: 480
 world: 0                 # which world the video shows
+headlight: {ambient: 0.4, diffuse: 0.7}   # the scene has no lights of its own: the camera's headlight
 camera:                  # MuJoCo free camera that frames the hand and the target object
   azimuth: 150.0         # degrees about z (150: in front of the palm, from the robot's left)
   elevation: -25.0       # degrees (negative: from above)
