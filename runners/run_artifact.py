@@ -140,9 +140,10 @@ def write_run_artifact(path: str | os.PathLike, *, config: dict, upstream: dict,
     the Foxglove scene of the eval rollout."""
     with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION, config=config,
                         upstream=upstream) as w:
+        timed = all("wall_time" in row for row in curves)   # rows of older checkpoints: all at writing
         for row in curves:
-            when = int(row["wall_time"] * 1e9) if "wall_time" in row else None   # rows of older checkpoints: now
-            w.write(ITERATION_TOPIC, row, log_time_ns=when, schema=ITERATION_SCHEMA)
+            w.write(ITERATION_TOPIC, row, log_time_ns=int(row["wall_time"] * 1e9) if timed else None,
+                    schema=ITERATION_SCHEMA)
         if eval_arrays is not None:
             write_rollout(w, eval_arrays, scene_model, world_spacing)
             w.attach_arrays("eval.npz", eval_arrays)

@@ -126,6 +126,19 @@ def test_run_mcap_eval_starts_from_a_reset_and_onnx_has_metadata(run):
     assert next(art.messages("/run/summary"))["videos"] == ["videos/iter_0.mp4", "videos/iter_1.mp4"]
 
 
+def test_the_shipped_foxglove_layout_names_channels_the_files_have(run, played, human_motion_artifact):
+    from pathlib import Path
+
+    layout = json.loads((Path(__file__).parents[1] / "docs" / "foxglove_layout.json").read_text())
+    three_d = layout["configById"]["3D!trackrl"]
+    predictor = next(Artifact(run.artifact).messages("/run/summary"))["predictor_artifact"]
+    written = set().union(*(Artifact(p).topics() for p in (played.mcap, run.artifact, predictor,
+                                                             human_motion_artifact.path)))
+    assert set(three_d["topics"]) <= written and three_d["followTf"] == "table"
+    plotted = {p["value"].split(".")[0] for p in layout["configById"]["Plot!reward"]["paths"]}
+    assert plotted <= written
+
+
 def test_every_mcap_the_project_writes_passes_the_structural_check(run, human_motion_artifact):
     summary = next(Artifact(run.artifact).messages("/run/summary"))
     files = {"human_motion": human_motion_artifact.path, "predictor": summary["predictor_artifact"],
