@@ -25,8 +25,9 @@ def main(cfg: DictConfig) -> None:
     with user_errors():
         result = play(cfg)
         s = result.summary
-        print(f"[trackrl] played {s['steps']} steps of {s['checkpoint']} (iteration {s['iteration']}): "
-              f"mean reward {s['mean_reward']:.3f}, success rate {s['success_rate']}, Π_h error {s['pred_err_mm']} mm")
+        num = lambda v, unit="": "n/a" if v is None else f"{v:.3g}{unit}"
+        print(f"[trackrl] played {s['steps']} steps of {s['checkpoint']} (iteration {s['iteration']}): mean "
+              f"reward {num(s['mean_reward'])}, success rate {num(s['success_rate'])}, Π_h error {num(s['pred_err_mm'], ' mm')}")
         if result.video is not None:
             print(f"[trackrl] video:   {result.video}")
         print(f"[trackrl] Foxglove: {result.mcap}  (layout: docs/foxglove_layout.json)")

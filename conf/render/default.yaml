@@ -6,10 +6,10 @@ height: 480
 world: 0                 # which world the video shows
 headlight: {ambient: 0.4, diffuse: 0.7}   # the scene has no lights of its own: the camera's headlight
 camera:                  # MuJoCo free camera that frames the hand and the target object
-  azimuth: 150.0         # degrees about z (150: in front of the palm, from the robot's left)
-  elevation: -25.0       # degrees (negative: from above)
-  min_distance: 0.55     # m from the look-at point (the hand-object midpoint)
-  distance_per_m: 1.4    # + this x the hand-object separation, so both stay in view
+  azimuth: 160.0         # degrees about z (160: facing the robot from the front, slightly right)
+  elevation: -30.0       # degrees (negative: from above)
+  min_distance: 0.5      # m from the look-at point (the hand-object midpoint)
+  distance_per_m: 1.0    # + this x the hand-object separation, so both stay in view
   smoothing: 0.2         # per-frame blend towards the new target (1: no smoothing)
 markers:
   fingertip_radius: 0.009   # kʳ, the robot's mapped fingertips (blue)
