@@ -94,6 +94,29 @@ def test_play_mcap_has_the_scene_of_the_real_robot(played):
     frames = {t.child_frame_id: t for t in tf.transforms}
     assert frames["world1"].translation.y == pytest.approx(1.2)
     assert frames["world0/palm"].parent_frame_id == "world0"
+    # every box geom of the model sits where MuJoCo has it: body transform x the cube's pose
+    import mujoco
+
+    from envs.replay import HostReplay
+
+    replay = HostReplay(played.model, played.arrays["variant_geoms"])
+    replay.pose(played.arrays, 0, 0)
+    m, checked = replay.model, 0
+    for ent in first.entities:
+        if not ent.id.startswith("world0/") or not ent.cubes:
+            continue
+        body = m.body(ent.id.split("/", 1)[1]).id
+        boxes = [g for g in range(m.body_geomadr[body], m.body_geomadr[body] + m.body_geomnum[body])
+                 if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and m.geom_rgba[g][3] > 0]
+        tf = frames[ent.id]
+        q = np.array([tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z])
+        for cube, g in zip(ent.cubes, boxes):
+            local, world = np.array([cube.pose.position.x, cube.pose.position.y, cube.pose.position.z]), np.zeros(3)
+            mujoco.mju_rotVecQuat(world, local, q)
+            world += [tf.translation.x, tf.translation.y, tf.translation.z]
+            assert np.abs(world - replay.data.geom_xpos[g]).max() < 1e-5
+            checked += 1
+    assert checked >= 1
     summary = next(art.messages("/play/summary"))
     assert summary["steps"] == 20 and summary["from_reset"] and summary["pred_err_mm"] > 0
 
