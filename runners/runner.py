@@ -129,7 +129,7 @@ class CurveLogger(Logger):
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
         self._flush_ended()
-        row = {"iteration": int(it),
+        row = {"iteration": int(it), "wall_time": time.time(),   # run.mcap's log time for the row
                "agent_steps": int((it + 1) * self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size),
                "collect_s": float(collect_time), "learn_s": float(learn_time),
                # all ranks' transitions (as agent_steps): ranks wait for each other in every update
@@ -254,6 +254,7 @@ class InstrumentedEnv(VecEnv):
         self._unchecked = 0               # steps whose flags were not read yet
         self._bad_actions = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
         self._bad_outputs: dict[str, torch.Tensor] = {}
+        self.step_hooks: list = []   # fn(env) after every step (the training videos record with one)
 
     def __getattr__(self, name):  # everything else (num_envs, cfg, keypoints, ...) is the env's
         return getattr(self._env, name)
@@ -319,6 +320,8 @@ class InstrumentedEnv(VecEnv):
                 self._bad_outputs[group] = self._bad_outputs[group] | flag if group in self._bad_outputs else flag
         if self.tracking is not None and self.tracking.log:
             extras.setdefault("log", {}).update(self.tracking.log)
+        for hook in self.step_hooks:
+            hook(rewards, dones)
         return obs, rewards, dones, extras
 
     def perf(self) -> dict:
