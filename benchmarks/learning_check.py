@@ -46,6 +46,14 @@ def run_overrides(reward: str, args, out: Path) -> list[str]:
             f"hydra.run.dir={out / reward}", *args.overrides]
 
 
+def needs_predictor(reward: str, overrides: list[str]) -> bool:
+    from runners.train import tracking_terms
+    from trackrl.stage import compose, to_dict
+
+    r = to_dict(compose("run", [f"reward={reward}", *overrides]))["reward"]
+    return bool(tracking_terms(r.get("terms") or {}) or tracking_terms(r.get("task_terms") or {}))
+
+
 def curves_of(run_dir: Path) -> list[dict]:
     from trackrl.artifacts import Artifact
 
@@ -103,8 +111,11 @@ def main(argv=None) -> int:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
     rewards = [r for r in args.rewards.split(",") if r]
     # stages 1-2 once, before the parallel runs (two processes must not build one artifact twice)
-    subprocess.run([sys.executable, "-m", "trackrl.predictor.train", "predictor=tiny", "device=cpu", "progress=false"],
-                   cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
+    if any(needs_predictor(r, args.overrides) for r in rewards):
+        subprocess.run([sys.executable, "-m", "trackrl.predictor.train", "predictor=tiny", "device=cpu",
+                        "progress=false", *[o for o in args.overrides if o.split("=")[0].lstrip("+").startswith(
+                            ("predictor", "source", "preprocess", "artifacts_dir"))]],
+                       cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
     started = time.time()
     procs = {}
     for r in rewards:

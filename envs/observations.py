@@ -7,8 +7,12 @@ rsl-rl concatenates each group into one flat [N, D] tensor, so there are three k
     robot joint velocities (same order, rad/s)                n_q
     previous action (arm then hand, [-1, 1])                  num_actions
     palm pose: position (3, m, table frame) + quaternion (4, w x y z)
+    fingertips: the 5 mapped keypoints (``env.keypoints``, human slot order, m, table frame)   15
     goal label one-hot (NUM_LABELS = 22: 0 none, 1..21 DexYCB ids)
-    Dp = 2 n_q + num_actions + 7 + 22.
+    Dp = 2 n_q + num_actions + 7 + 15 + 22.
+    (Proprioception in the paper's sense: all of it follows from the joint state by forward
+    kinematics; the palm and fingertip positions are given explicitly so that a small MLP can relate
+    them to the object clouds, which are in the same frame.)
 ``cloud`` [N, O*P*3] — O object clouds of P points (``trackrl.objects.surface_points``, the same
     points stage 1 uses) moved by the current object poses, world (table) frame, flattened object-
     major (object, point, xyz). O = the task's object slots (grasp 1, clutter 3, throw 1, cabinet 1:
@@ -38,10 +42,22 @@ def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v + w * t + torch.cross(u.expand_as(v), t, dim=-1)
 
 
+def policy_layout(env) -> list[tuple[str, int, str]]:
+    """The ``policy`` group's slices in order: (name, width, unit) — the one definition that
+    :func:`policy_obs`, :func:`observation_sizes` and the ONNX metadata (runners/export.py) share."""
+    n_q, n_a = env.robot_qpos.shape[1], int(env.num_actions)
+    return [("joint_pos", n_q, "rad"), ("joint_vel", n_q, "rad/s"), ("prev_action", n_a, "[-1, 1]"),
+            ("palm_pos", 3, "m, table frame"), ("palm_quat", 4, "w x y z"),
+            ("fingertips", 15, "m, table frame, thumb..little x xyz"),
+            ("goal_label_onehot", NUM_LABELS, "0 none, 1..21 DexYCB ids")]
+
+
 def policy_obs(env) -> torch.Tensor:
-    onehot = torch.nn.functional.one_hot(env.goal_label, NUM_LABELS).to(env.qpos.dtype)
-    return torch.cat([env.robot_qpos, env.robot_qvel, env.prev_action, env.palm_pos, env.palm_quat,
-                      onehot], dim=-1)
+    n = env.robot_qpos.shape[0]
+    parts = {"joint_pos": env.robot_qpos, "joint_vel": env.robot_qvel, "prev_action": env.prev_action,
+             "palm_pos": env.palm_pos, "palm_quat": env.palm_quat, "fingertips": env.keypoints.reshape(n, -1),
+             "goal_label_onehot": torch.nn.functional.one_hot(env.goal_label, NUM_LABELS).to(env.robot_qpos.dtype)}
+    return torch.cat([parts[name] for name, _, _ in policy_layout(env)], dim=-1)
 
 
 def cloud_obs(env) -> torch.Tensor:
@@ -57,9 +73,8 @@ def critic_obs(env) -> torch.Tensor:
 
 
 def observation_sizes(env) -> dict[str, int]:
-    n_q = env.robot_qpos.shape[1]
     o, p = env.object_clouds.shape[1:3]
-    return {"policy": 2 * n_q + env.num_actions + 7 + NUM_LABELS, "cloud": o * p * 3,
+    return {"policy": sum(w for _, w, _ in policy_layout(env)), "cloud": o * p * 3,
             "critic": 13 * o + 10}
 
 

@@ -6,7 +6,8 @@ groups are computed by the env's functions (:func:`envs.observations.policy_obs`
 :func:`~envs.observations.cloud_obs`) on the retargeted state, so the layouts cannot drift:
 
 * ``policy``: retargeted joints, their finite-difference velocities, the previous demo action, the
-  palm pose (MuJoCo kinematics, as the env), the goal one-hot (the sequence's grasped object id);
+  palm pose and the mapped fingertips (MuJoCo kinematics, as the env), the goal one-hot (the
+  sequence's grasped object id);
 * ``cloud``: slot 0 = the grasped object, then the other scene objects in order (zeros if the task has
   more slots than the scene has objects), shown in a random slot order per sequence as the env does
   per episode (``task.cloud_order``), points from :func:`trackrl.objects.surface_points` with the
@@ -90,7 +91,8 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
     seed = int(task.get("cloud_seed", 0))
     points: dict[int, np.ndarray] = {}
     rng = np.random.default_rng(seed)  # the env shows clutter slots in a random order per episode: so do we
-    rows = {k: [] for k in ("qpos", "qvel", "prev", "palm_pos", "palm_quat", "goal", "cloud", "order", "action")}
+    rows = {k: [] for k in ("qpos", "qvel", "prev", "palm_pos", "palm_quat", "fingertips", "goal", "cloud", "order",
+                            "action")}
     for s in keep:
         a, b = int(starts[s]), int(starts[s + 1])
         if b - a < 2:
@@ -112,6 +114,7 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
         rows["prev"].append(prev)
         rows["palm_pos"].append(demos["palm_pos"][a:b - 1])
         rows["palm_quat"].append(demos["palm_quat"][a:b - 1])
+        rows["fingertips"].append(demos["fingertips"][a:b - 1])
         rows["goal"].append(np.full(b - a - 1, goal))
         rows["cloud"].append(cloud)
         rows["order"].append(np.tile(rng.permutation(n_obj), (b - a - 1, 1)))
@@ -122,7 +125,9 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
     t = {k: torch.as_tensor(np.concatenate(v), device=dev) for k, v in rows.items()}
     state = SimpleNamespace(robot_qpos=t["qpos"].float(), robot_qvel=t["qvel"].float(), prev_action=t["prev"].float(),
                             palm_pos=t["palm_pos"].float(), palm_quat=t["palm_quat"].float(),
-                            goal_label=t["goal"].long(), object_clouds=t["cloud"].float(), num_envs=len(t["qpos"]))
+                            keypoints=t["fingertips"].float(),
+                            goal_label=t["goal"].long(), object_clouds=t["cloud"].float(), num_envs=len(t["qpos"]),
+                            num_actions=robot.num_actions)
     state.qpos, state.task = state.robot_qpos, SimpleNamespace(cloud_order=t["order"].long())
     obs = TensorDict({"policy": observations.policy_obs(state), "cloud": observations.cloud_obs(state)},
                      batch_size=[state.num_envs], device=dev)

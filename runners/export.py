@@ -27,24 +27,16 @@ from trackrl.errors import TrackrlError
 
 def policy_metadata(env, obs_groups: list[str]) -> dict:
     """What a deployment needs to feed and read the exported actor (see module docstring)."""
-    from envs.observations import observation_sizes
-    from trackrl.objects import NUM_LABELS
+    from envs.observations import policy_layout
 
     r = env.robot
-    n_q, n_a = len(r.arm_joints) + len(r.hand_joints), int(env.num_actions)
-    policy = [("joint_pos", n_q, "rad"), ("joint_vel", n_q, "rad/s"), ("prev_action", n_a, "[-1, 1]"),
-              ("palm_pos", 3, "m, table frame"), ("palm_quat", 4, "w x y z"),
-              ("goal_label_onehot", NUM_LABELS, "0 none, 1..21 DexYCB ids")]
     layout, start = {"policy": []}, 0
-    for name, size, unit in policy:
+    for name, size, unit in policy_layout(env):
         layout["policy"].append({"name": name, "start": start, "size": size, "unit": unit})
         start += size
     o, p = (int(v) for v in env.object_clouds.shape[1:3])
     layout["cloud"] = [{"name": "object_clouds", "start": 0, "size": o * p * 3, "shape": [o, p, 3],
                         "unit": "m, table frame, object-major"}]
-    if start != observation_sizes(env)["policy"]:
-        raise TrackrlError(f"policy_metadata: layout of {start} values, the env's policy group has "
-                           f"{observation_sizes(env)['policy']} (out of step with envs/observations.py)")
     rng = r.ctrl_range
     n_arm = len(r.arm_actuators)
     qadr = env.robot_qadr.cpu().numpy()

@@ -30,7 +30,7 @@ def test_demo_actions_reproduce_the_next_targets(robot):
     rb = load_robot(to_dict(compose("run", [f"robot={robot}"]))["robot"])
     rng = np.random.default_rng(0)
     lo, hi = rb.ctrl_range[:, 0], rb.ctrl_range[:, 1]
-    ctrl = np.clip(rb.home_ctrl() + rng.normal(0, 0.02, (6, rb.num_actions)), lo, hi)
+    ctrl = np.clip(rb.home_ctrl() + rng.normal(0, 0.005, (6, rb.num_actions)), lo, hi)   # arm steps < arm_speed*dt
     dt = 0.05
     act = demo_actions(rb, ctrl, dt)
     assert act.shape == (5, rb.num_actions) and np.all(np.abs(act) <= 1)

@@ -36,7 +36,7 @@ _ENVS = {}
 def get_env(task, robot, extra=()):
     key = (task, robot, tuple(extra))
     if key not in _ENVS:
-        _ENVS[key] = make_env([f"task={task}", f"robot={robot}", f"num_envs={N}", *extra])
+        _ENVS[key] = make_env([f"task={task}", f"robot={robot}", f"num_envs={N}", "episode_length=30", *extra])
     return _ENVS[key]
 
 
@@ -53,13 +53,18 @@ def test_task_builds_resets_and_runs(task, robot):
     assert env.keypoints.shape == (N, 5, 3) and env.keypoint_rewarded.shape == (5,)
     assert env.object_clouds.shape == (N, env.task.num_objects, 100, 3)
     gen = torch.Generator().manual_seed(0)
+    seen = set()
     for _ in range(50):
         obs, rew, dones, extras = env.step(torch.rand(N, env.num_actions, generator=gen) * 2 - 1)
         assert rew.shape == (N,) and torch.isfinite(rew).all()
         assert dones.dtype == torch.bool and extras["time_outs"].shape == (N,)
         for k, v in obs.items():
             assert v.shape == (N, sizes[k]) and torch.isfinite(v).all(), k
-    assert "Episode/success" in extras["log"] and any(k.startswith("Episode_Reward/") for k in extras["log"])
+        # episode outcomes only on steps where an episode ended (no stale values for the logger's mean)
+        assert ("Episode/success" in extras["log"]) == bool(dones.any())
+        assert 0 <= float(extras["log"]["Metrics/closest_fingertip_m"]) < 2
+        seen |= set(extras["log"])
+    assert "Episode/success" in seen and any(k.startswith("Episode_Reward/") for k in seen)
     assert (env.episode_length_buf > 0).any()
 
 

@@ -144,7 +144,7 @@ def test_run_mcap_eval_starts_from_a_reset_and_onnx_has_metadata(run):
     layout = meta["observation_layout"]["policy"]
     assert [s["name"] for s in layout][:3] == ["joint_pos", "joint_vel", "prev_action"]
     n_q = len(meta["joint_names"])
-    assert layout[1]["start"] == n_q and layout[-1]["start"] + layout[-1]["size"] == 2 * n_q + 23 + 7 + 22
+    assert layout[1]["start"] == n_q and layout[-1]["start"] + layout[-1]["size"] == 2 * n_q + 23 + 7 + 15 + 22
     assert meta["action_scaling"]["arm"]["mode"] == "delta" and len(meta["actuator_names"]) == 23
     assert next(art.messages("/run/summary"))["videos"] == ["videos/iter_0.mp4", "videos/iter_1.mp4"]
 

@@ -5,7 +5,7 @@ name: custom
 mjcf: ???                        # required: path to the MJCF file
 arm_joints: [arm_joint1, arm_joint2, arm_joint3, arm_joint4, arm_joint5, arm_joint6, arm_joint7]
 home_qpos: {}                    # joint -> angle; unlisted joints home at 0
-arm_speed: 2.0
+arm_speed: 0.5
 max_lr: 5.0e-3
 palm_body: palm
 keypoints: []                    # required: 5 slots {human, sites, rewarded} in order thumb..little
