@@ -5,7 +5,7 @@
 Scene per robot: table + 5.5 cm box + arm/hand at home, servo targets held at home with the hand
 half closed, so contacts (box-table, no hand contact) are few; plus a "random" column where the
 targets follow uniform random actions (20 Hz), which brings table/box contacts. Each call runs one
-control step (12 physics steps of 1/240 s) captured into a warp graph.
+control step (conf/sim/default.yaml: 6 physics steps of 1/120 s) captured into a warp graph.
 """
 
 from __future__ import annotations

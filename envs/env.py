@@ -84,8 +84,8 @@ class TrackEnv(VecEnv):
         self.device = torch.device(wdev)
         self.wp_device = wp.get_device(wdev)
         sim = c["sim"]
-        self.decimation = int(sim.get("decimation", physics.CONTROL_DECIMATION))
-        self.sim_dt = float(sim.get("dt", physics.TIMESTEP))
+        self.physics = physics.Physics.from_cfg(sim)
+        self.decimation, self.sim_dt = self.physics.decimation, self.physics.dt
         self.control_dt = self.sim_dt * self.decimation
         self.max_episode_length = int(c.get("episode_length", 600))
         self.gen = torch.Generator(device=self.device)
@@ -94,10 +94,10 @@ class TrackEnv(VecEnv):
         self.robot = load_robot(c["robot"])
         self.task = make_task(c["task"])
         self.spec = mujoco.MjSpec()
-        physics.apply_options(self.spec)
-        self.spec.option.timestep = self.sim_dt
-        self.robot.attach_to(self.spec)
-        self.task.build(self.spec)
+        with physics.using(self.physics):  # every geom of the scene takes this env's sim config
+            physics.apply_options(self.spec)
+            self.robot.attach_to(self.spec)
+            self.task.build(self.spec)
         try:
             with warnings.catch_warnings():  # attach notes (timestep kept, empty prefix) are expected
                 warnings.simplefilter("ignore", UserWarning)

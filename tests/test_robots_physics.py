@@ -1,7 +1,7 @@
 """Robot physics on mujoco-warp's CPU device: random actions stay sane, the scripted grasp lifts a box,
 SVH couplings hold. One compiled warp model per robot variant and timestep (module-scoped), few
-worlds. Timesteps: envs.physics.TIMESTEP (1/240 s) and the released code's 1/120 s that
-conf/sim/default.yaml runs; control stays at 20 Hz."""
+worlds. Timesteps: envs.physics.TIMESTEP (conf/sim/default.yaml's 1/120 s, the released code's, what
+the env runs) and a finer 1/240 s; control stays at 20 Hz."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ VARIANTS = {"allegro": [], "xhand": [], "svh": [], "svh_uncoupled": ["coupled=fa
 NWORLD = 4
 SECONDS = 5.0
 LIMIT_SLACK = 0.05   # rad: joint limits are soft constraints; "far past" means beyond this
-CASES = [(v, dt) for dt in (physics.TIMESTEP, 1.0 / 120.0) for v in VARIANTS]
+CASES = [(v, dt) for dt in (physics.TIMESTEP, 1.0 / 240.0) for v in VARIANTS]
 IDS = [f"{v}-dt{round(1 / dt)}" for v, dt in CASES]
 
 

@@ -63,8 +63,10 @@ def box(body: mujoco.MjsBody, pos, half, mass: float, kind: str, rgba=HAND_RGBA,
 
 def hinge(body: mujoco.MjsBody, name: str, axis, lo: float, hi: float, damping: float,
           armature: float, frictionloss: float = 0.0) -> mujoco.MjsJoint:
-    return body.add_joint(name=name, type=JOINT, axis=list(axis), range=[lo, hi], limited=True,
-                          damping=damping, armature=armature, frictionloss=frictionloss)
+    joint = body.add_joint(name=name, type=JOINT, axis=list(axis), range=[lo, hi], limited=True,
+                           damping=damping, armature=armature, frictionloss=frictionloss)
+    physics.set_limit(joint)
+    return joint
 
 
 def servo(spec: mujoco.MjSpec, joint: mujoco.MjsJoint, kp: float, kv: float,

@@ -91,8 +91,7 @@ def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
             eq = spec.add_equality(name=f"couple_{follower}", type=mujoco.mjtEq.mjEQ_JOINT,
                                    name1=follower, name2=leader)
             eq.data[:5] = [0.0, k, 0.0, 0.0, 0.0]
-            eq.solref = physics.COUPLING_SOLREF
-            eq.solimp = physics.COUPLING_SOLIMP
+            physics.set_coupling(eq)
 
 
 def make_robot(cfg: dict):
