@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from envs.env import make_env
+from envs.grasp_check import scripted_action
 from envs.robots import known_robots, scripted
 
 torch.set_num_threads(1)
@@ -15,11 +16,8 @@ torch.set_num_threads(1)
 
 def scripted_actions(env, keys, step):
     """Actions reproducing the planned servo targets: arm deltas (clipped), absolute hand targets."""
-    tgt = torch.tensor(scripted._interp(keys, (step + 1) * env.control_dt), dtype=torch.float32)
-    na, lo, hi = env.n_arm, env.ctrl_low, env.ctrl_high
-    a_arm = (tgt[:na] - env.arm_target) / (env.robot.arm_speed * env.control_dt)
-    a_hand = 2 * (tgt[na:] - lo[na:]) / (hi[na:] - lo[na:]) - 1
-    return torch.cat([a_arm, a_hand.expand(env.num_envs, -1)], -1).clamp(-1, 1)
+    return scripted_action(keys, (step + 1) * env.control_dt, env.arm_target, env.ctrl_low,
+                           env.ctrl_high, env.robot.arm_speed, env.control_dt)
 
 
 def grasp_plan(env, grasp):
