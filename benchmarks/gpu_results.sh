@@ -52,7 +52,7 @@ if [ "${SKIP_SPEED:-0}" != 1 ]; then
     phase env_speed python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
         --tasks grasp_lift,cabinet --robots allegro,xhand,svh
     phase e2e_speed python benchmarks/e2e_speed.py --device cuda --num-envs "$worlds" --iterations 2 \
-        --predictor random-paper --variants baseline,default,graph,graph+prefetch,graph+prefetch+mb32k \
+        --predictor random-paper --variants baseline,default,graph+prefetch,graph+prefetch+bf16 \
         --out "$res/e2e_speed.json" scale=gpu
 fi
 [ "${SKIP_PPO:-0}" = 1 ] && { wait $pred; log "done (no PPO)"; exit 0; }

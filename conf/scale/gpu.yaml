@@ -5,6 +5,6 @@ device: cuda
 agent:
   max_iterations: 300
   save_interval: 100
-  minibatch_size: 40960  # 16k worlds x 10 steps = 163840 -> 4 minibatches
+  minibatch_size: 32768  # released code; 16k worlds x 10 steps = 163840 -> 5 minibatches
 eval:
   steps: 200
