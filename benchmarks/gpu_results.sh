@@ -3,9 +3,9 @@
 #
 #   t=0    stage-2 variants (predictor_sweep.sh) in the background    -- Π_h trained to guide
 #          env speed table (compiles warp's kernels on a fresh machine) -- H100/H200 env rows
-#   then   the end-to-end breakdown (e2e_speed.py, random Π_h weights)  -- speed variants
 #   then   PPO reward=dense, reward=task and (once stage 2 is done) reward=ours side by side,
 #          each NUM_ENVS worlds for MINUTES of learning                  -- success curves
+#   last   the end-to-end breakdown (e2e_speed.py, random Π_h weights)  -- speed variants
 #
 #   bash benchmarks/gpu_results.sh RESULTS_DIR [MINUTES] [NUM_ENVS]
 #   SKIP_SPEED=1 ...   no env table / e2e breakdown;   SKIP_PPO=1 ...   no PPO runs
@@ -48,15 +48,10 @@ fi
 phase predictor bash benchmarks/predictor_sweep.sh "$res/sweep" "${sweep_args[@]}" &
 pred=$!
 
-if [ "${SKIP_SPEED:-0}" != 1 ]; then
-    phase env_speed python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
+if [ "${SKIP_SPEED:-0}" != 1 ]; then   # also compiles warp's kernels before the PPO runs build their envs
+    phase env_speed timeout 480 python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
         --tasks grasp_lift,cabinet --robots allegro,xhand,svh
-    phase e2e_speed python benchmarks/e2e_speed.py --device cuda --num-envs "$worlds" --iterations 2 \
-        --predictor random-paper --variants baseline,default,graph+prefetch,graph+prefetch+bf16 \
-        --out "$res/e2e_speed.json" scale=gpu
 fi
-[ "${SKIP_PPO:-0}" = 1 ] && { wait $pred; log "done (no PPO)"; exit 0; }
-
 ppo() {  # ppo REWARD EXTRA_OVERRIDES...
     local r=$1; shift
     phase "ppo_$r" python -m trackrl.run scale=gpu reward="$r" num_envs="$worlds" agent.max_minutes="$minutes" \
@@ -89,9 +84,14 @@ if rows:
     open(os.path.join(sweep, "chosen.txt"), "w").write(rows[0][2])
 PY
 if [ -s "$res/sweep/chosen.txt" ]; then
-    ppo ours profile=true reward.terms.track.params.artifact="$(cat "$res/sweep/chosen.txt")"
+    ppo ours reward.terms.track.params.artifact="$(cat "$res/sweep/chosen.txt")"
 else
     log "stage 2 produced no predictor: no reward=ours run"
 fi
 wait $p_dense $p_task
+if [ "${SKIP_SPEED:-0}" != 1 ]; then   # last: the card is idle again; a variant that hangs is cut off
+    phase e2e_speed timeout 420 python benchmarks/e2e_speed.py --device cuda --num-envs "$worlds" --iterations 2 \
+        --predictor random-paper --variants baseline,default,graph+prefetch,graph+prefetch+bf16 \
+        --out "$res/e2e_speed.json" scale=gpu
+fi
 log "done"

@@ -34,7 +34,7 @@ def test_scripted_grasp_succeeds_on_grasp_lift(robot):
     assert robot in known_robots()
     env = make_env([f"robot={robot}", "task=grasp_lift", "num_envs=1", "task.objects=[061_foam_brick]",
                     "task.spawn_low=[0.0,0.0]", "task.spawn_high=[0.0,0.0]", "task.yaw_range=[0.0,0.0]",
-                    "task.randomize.arm_noise=0.0"])
+                    "task.randomize.arm_noise=0.0", "robot.arm_speed=2.0"])   # the plan's arm timing
     grasp = importlib.import_module(f"envs.robots.{robot}").GRASP
     keys = grasp_plan(env, grasp)
     for i in range(250):

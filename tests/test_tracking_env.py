@@ -60,7 +60,7 @@ def test_r_track_in_the_real_env_matches_a_reference_decoder(predictor):
             _, _, dones, extras = env.step(torch.rand(N, env.num_actions, generator=gen) * 2 - 1)
             stayed = ~dones                      # worlds whose env.keypoints are still k_{t+1}
             r = env.rewards.last_values[i]
-            expected = -weight * ((pred - env.keypoints)[:, env.keypoint_rewarded] ** 2).sum((1, 2))
+            expected = -weight * env.rewards.scale * ((pred - env.keypoints)[:, env.keypoint_rewarded] ** 2).sum((1, 2))
             torch.testing.assert_close(r[stayed], expected[stayed], atol=1e-6, rtol=1e-4)
             torch.testing.assert_close(term.prediction[stayed], pred[stayed], atol=1e-5, rtol=1e-4)
             checked += int(stayed.sum())
