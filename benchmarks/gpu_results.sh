@@ -48,9 +48,14 @@ fi
 phase predictor bash benchmarks/predictor_sweep.sh "$res/sweep" "${sweep_args[@]}" &
 pred=$!
 
-if [ "${SKIP_SPEED:-0}" != 1 ]; then   # also compiles warp's kernels before the PPO runs build their envs
+# the env table (also compiles warp's kernels before the PPO runs build their envs); ENV_TABLE=0: only
+# the compile (a 64-world pass), e.g. on a card whose rows RESULTS.md has already
+if [ "${SKIP_SPEED:-0}" != 1 ] && [ "${ENV_TABLE:-1}" = 1 ]; then
     phase env_speed timeout 480 python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
         --tasks grasp_lift,cabinet --robots allegro,xhand,svh
+else
+    phase warm_kernels python benchmarks/env_speed.py --device cuda --num-envs 64 --steps 2 --warmup 2 \
+        --tasks grasp_lift --robots allegro
 fi
 ppo() {  # ppo REWARD EXTRA_OVERRIDES...
     local r=$1; shift
