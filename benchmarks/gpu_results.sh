@@ -8,7 +8,7 @@
 #   last   the end-to-end breakdown (e2e_speed.py, random Π_h weights)  -- speed variants
 #
 #   bash benchmarks/gpu_results.sh RESULTS_DIR [MINUTES] [NUM_ENVS]
-#   SKIP_SPEED=1 ...   no env table / e2e breakdown;   SKIP_PPO=1 ...   no PPO runs
+#   SKIP_SPEED=1 ...   no env table / e2e breakdown;   SKIP_PPO=1 ...   no PPO runs;  SKIP_E2E=1 ... no e2e
 #   VARIANTS="base=|guide=predictor.train.input_noise=0.05 predictor.train.cloud_noise=0.01" ...
 #                      the stage-2 variants (default: these two, guide with object_subsample=2 too)
 #
@@ -94,7 +94,7 @@ else
     log "stage 2 produced no predictor: no reward=ours run"
 fi
 wait $p_dense $p_task
-if [ "${SKIP_SPEED:-0}" != 1 ]; then   # last: the card is idle again; a variant that hangs is cut off
+if [ "${SKIP_SPEED:-0}" != 1 ] && [ "${SKIP_E2E:-0}" != 1 ]; then   # last: the card is idle again; a hang is cut off
     phase e2e_speed timeout 420 python benchmarks/e2e_speed.py --device cuda --num-envs "$worlds" --iterations 2 \
         --predictor random-paper --variants baseline,default,graph+prefetch,graph+prefetch+bf16 \
         --out "$res/e2e_speed.json" scale=gpu
