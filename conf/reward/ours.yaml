@@ -11,7 +11,8 @@ task_terms: ${task.task_terms}
 terms:
   track:
     func: "runners.tracking:TrackingReward"
-    weight: 10.0       # untuned: ~0.01 m² error of 4 tips -> −0.1 per step, a few times the energy terms
+    weight: 100.0      # CPU learning check (benchmarks/RESULTS.md): at 10 the energy terms outweighed
+                       # tracking (fingertips 0.17 -> 0.16 m from the object); at 100 they approach (0.19 -> 0.12 m)
     params:
       artifact: null   # filled by runners.train
       norm: l2sq       # l2sq (paper: squared L2 over rewarded tips) | l1mean (released code: mean |·|)
