@@ -268,7 +268,8 @@ def sample_grasp(robot: str, rng: np.random.Generator) -> dict:
     (``sample_grasp`` in ``envs/robots/<robot>.py``); rounded to 1 mrad / 1 mm like the yaml."""
     hand = importlib.import_module(f"envs.robots.{robot}").sample_grasp(rng)
     u = lambda lo, hi: float(rng.uniform(lo, hi))
-    return _rounded({"yaw": u(0.0, np.pi), "palm_offset": [u(-0.10, 0.0), u(-0.03, 0.04), u(-0.02, 0.10)],
+    # palm x back to 16 cm: the SVH's and XHand's palm body sits at the wrist, 11 cm behind the knuckles
+    return _rounded({"yaw": u(0.0, np.pi), "palm_offset": [u(-0.16, 0.0), u(-0.03, 0.04), u(-0.02, 0.10)],
                      "open": hand["open"], "close": hand["close"]})
 
 
