@@ -3,7 +3,8 @@
 Hand frame = flange frame: fingers along +z, palm facing -x, index on +y. 20 hinges named as in the
 URDF (without the ``right_hand_`` prefix); 9 are driven (``LEADERS``) and the other 11 follow a
 leader through a joint equality ``follower = k * leader`` (``COUPLINGS``, polycoef; stiff
-solref/solimp from :mod:`envs.physics`, measured in tests to hold within 0.02 rad).
+solref/solimp from :mod:`envs.physics`, measured in tests to hold within 0.02 rad); a leader's servo
+has the torque of its whole chain (:func:`chain_torque_factor`).
 ``robot.coupled: false`` drops the equalities and servos all 20 joints (how the paper counts DoF).
 ``j5`` curls the ring/pinky side of the palm (body ``palm_outer``) with the thumb opposition.
 Fingertip sites ``thumb_tip``, ``index_tip``, ``middle_tip``, ``ring_tip``, ``pinky_tip``: the URDF
@@ -92,6 +93,25 @@ def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
                                    name1=follower, name2=leader)
             eq.data[:5] = [0.0, k, 0.0, 0.0, 0.0]
             physics.set_coupling(eq)
+        for leader in LEADERS:  # one servo drives the whole chain: give it the chain's torque
+            limit = gains["torque"] * chain_torque_factor(leader)
+            spec.actuator(leader).forcerange = [-limit, limit]
+
+
+def chain_torque_factor(leader: str) -> float:
+    """1 + sum |k| over the followers of ``leader`` (q_f = k q_leader): its servo's torque limit in
+    units of the per-joint ``hand_gains.torque``.
+
+    ``hand_gains`` are per joint, as when every joint is servoed (``coupled: false``; the released
+    code servoes all 20 SVH joints). With one servo on the chain's shared coordinate, the same joint
+    torques need a generalised force of sum_i k_i tau_i (virtual work), so its limit is scaled. With
+    one joint's torque for a chain of three, the grasp search (envs/grasp_check.py) found no grasp
+    holding the tomato soup can, gelatin box, potted meat can or pudding box in both mass/friction
+    corners; with it, grasps for all six grasp_lift objects. kp and kv stay per-joint: scaling them by 1 + sum k^2 as well made the chain so fast
+    that followers lagged their leader by up to 0.076 rad while closing (the joint equality's time
+    constant is 2 dt = 16.7 ms at dt 1/120), against 0.026 rad with them unscaled.
+    """
+    return 1.0 + sum(abs(k) for f, ld, k in COUPLINGS if ld == leader)
 
 
 def make_robot(cfg: dict):
@@ -100,16 +120,15 @@ def make_robot(cfg: dict):
     return xarm7.arm_hand_robot(cfg, add_hand, home, source="envs/robots/svh.py", couplings=couplings)
 
 
-# Scripted grasp (envs/robots/scripted.py): `python -m envs.robots.scripted --robot svh --search
-# 1200` found one candidate; a local Gaussian refinement of it (a one-off script, not kept), scored
-# on 3 box positions coupled and 1 uncoupled, gave these values. Followers get k * leader so the
-# uncoupled hand takes the same shape. The thumb brushes the box on the way down; it still holds.
-_CLOSE = {"Thumb_Opposition": 0.988, "Thumb_Flexion": 0.348, "Index_Finger_Proximal": 0.646,
-          "Index_Finger_Distal": 0.7, "Middle_Finger_Proximal": 0.69, "Middle_Finger_Distal": 1.251,
-          "Ring_Finger": 0.982, "Pinky": 0.565, "Finger_Spread": 0.174}
+# Scripted grasp (envs/robots/scripted.py): found by `python -m envs.robots.scripted --robot svh
+# --search 1500` (seed 0; worst lift 0.181 m over 5 box positions 1 cm apart, coupled hand, classic
+# MuJoCo at dt 1/120), rounded. Followers get k * leader so the uncoupled hand takes the same shape.
+_CLOSE = {"Thumb_Opposition": 0.711, "Thumb_Flexion": 0.749, "Index_Finger_Proximal": 0.470,
+          "Index_Finger_Distal": 0.355, "Middle_Finger_Proximal": 0.623, "Middle_Finger_Distal": 0.849,
+          "Ring_Finger": 0.509, "Pinky": 0.980, "Finger_Spread": 0.033}
 GRASP = {
-    "palm_offset": (-0.069, 0.026, 0.061),
-    "open": {"Thumb_Opposition": 0.737, "j5": 0.737, "Thumb_Flexion": 0.113},
+    "palm_offset": (-0.074, 0.012, 0.065),
+    "open": {"Thumb_Opposition": 0.711, "j5": 0.711, "Thumb_Flexion": 0.196},
     "close": _CLOSE | {f: k * _CLOSE[ld] for f, ld, k in COUPLINGS},
 }
 
