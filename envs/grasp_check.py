@@ -239,7 +239,12 @@ def run_grasp(env: TrackEnv, grasp: dict, world: WarpWorld | ClassicTwin | None 
 def check(robot: str, obj: str, corner: str, grasp: dict | None = None, overrides=()) -> GraspResult:
     """The grasp check for one robot x object x corner, on mujoco-warp through the env (``grasp``:
     default the stored one; ``overrides``: more Hydra overrides, e.g. ``robot.hand_gains.torque=0.35``)."""
-    grasp = grasp or load_grasps(robot)[obj]
+    if grasp is None:
+        grasps = load_grasps(robot)
+        if obj not in grasps:
+            raise ConfigError(f"grasp check: conf/grasp_check/{robot}.yaml has no grasp for {obj!r}; "
+                              f"it has {sorted(grasps)}")
+        grasp = grasps[obj]
     env = check_env(robot, obj, corner, float(grasp["yaw"]), overrides)
     b, g = env.task.body_ids[0].item(), env.task.geom_ids[0]
     r = run_grasp(env, grasp)
@@ -303,6 +308,8 @@ def search(robot: str, obj: str, samples: int, refine: int, seed: int = 0, start
     """Random search (``samples``), then ``refine`` Gaussian refinements of the best, on classic
     MuJoCo (:func:`grasp_score`): how the grasps in ``conf/grasp_check/`` were found. ``start``: a
     grasp to refine from (e.g. the stored one)."""
+    if samples < 1 and not start:
+        raise ConfigError("grasp search: refining needs a start grasp or at least one random sample")
     envs = [check_env(robot, obj, c, 0.0) for c in CORNERS]
     twins = [ClassicTwin(e) for e in envs]
     rng = np.random.default_rng(seed)
