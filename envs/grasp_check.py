@@ -86,6 +86,9 @@ def corner_overrides(task_cfg: dict, corner: str) -> list[str]:
     return [f"task.randomize.mass_scale=[{m},{m}]", f"task.randomize.friction_scale=[{f},{f}]"]
 
 
+PLAN_ARM_SPEED = 2.0   # rad/s at a = 1 while the scripted grasp drives the arm
+
+
 def check_env(robot: str, obj: str, corner: str, yaw: float, overrides=()) -> TrackEnv:
     """One world of grasp_lift holding ``obj`` at the origin, yaw ``yaw``, the arm exactly at home."""
     from trackrl.stage import compose
@@ -96,6 +99,9 @@ def check_env(robot: str, obj: str, corner: str, yaw: float, overrides=()) -> Tr
     return make_env([f"robot={robot}", "task=grasp_lift", "num_envs=1", "reward=task",
                      f"task.objects=[{obj}]", "task.spawn_low=[0,0]", "task.spawn_high=[0,0]",
                      f"task.yaw_range=[{yaw},{yaw}]", "task.randomize.arm_noise=0",
+                     # the plans' arm timing (keyframes found at 2 rad/s); the policy's slower
+                     # arm_speed is an exploration choice, not a physical limit of the grasp
+                     f"robot.arm_speed={PLAN_ARM_SPEED}",
                      *corner_overrides(task, corner), *overrides])
 
 
