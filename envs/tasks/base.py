@@ -106,6 +106,10 @@ class ObjectTask(Task):
         self.variants = {f: torch.as_tensor(v, device=dev) for f, v in table.items()}
         self.points = torch.as_tensor(np.stack([a.points for a in self.assets]), device=dev)
         self.rest_z = torch.tensor([a.rest_z for a in self.assets], device=dev)
+        # YCB mesh frames are not centred on the object (the tomato can's centre is 8 cm from its
+        # origin): spawn positions are of the bounding-box centre, yaw turns about it
+        self.centre_xy = torch.tensor(np.stack([a.box_pos[:2] for a in self.assets]), dtype=torch.float32,
+                                      device=dev)
         self.labels = torch.tensor([a.label for a in self.assets], device=dev)
         self.choice = torch.zeros(env.num_envs, self.num_objects, dtype=torch.long, device=dev)
         self.cloud_local = self.points[self.choice]
@@ -150,7 +154,10 @@ class ObjectTask(Task):
         yaw = _uniform([yaw_lo], [yaw_hi], (n, self.num_objects), env.gen, env.device)[..., 0]
         for k in range(self.num_objects):
             a = self.qadr[k]
-            env.qpos[ids, a:a + 2] = xy[:, k]
+            c, s_ = torch.cos(yaw[:, k]), torch.sin(yaw[:, k])
+            off = self.centre_xy[choice[:, k]]
+            env.qpos[ids, a:a + 2] = xy[:, k] - torch.stack([c * off[:, 0] - s_ * off[:, 1],
+                                                             s_ * off[:, 0] + c * off[:, 1]], -1)
             env.qpos[ids, a + 2] = self.rest_z[choice[:, k]]
             env.qpos[ids, a + 3:a + 7] = torch.stack([torch.cos(yaw[:, k] / 2), torch.zeros_like(yaw[:, k]),
                                                       torch.zeros_like(yaw[:, k]), torch.sin(yaw[:, k] / 2)], -1)
