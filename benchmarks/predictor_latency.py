@@ -7,7 +7,7 @@
 Modes per control step (paper-size model unless --tiny):
   cached        IncrementalPredictor: only the new step's tokens, keys/values from the ring of L steps
   recompute-L   full forward over the last L steps (the released code's sliding window; a different,
-                uncacheable function - the "116 ms at 16k" reference in FACTS §7)
+                uncacheable function - the "116 ms at 16k" reference in docs/reference.md §7)
   recompute-R   full forward over the receptive field R = layers*(L-1)+1 steps (same function as
                 cached, the honest exact reference)
   cached-trim   cached, streaming only the ``--objects`` object slots the task has (``num_objects``;

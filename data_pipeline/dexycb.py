@@ -1,4 +1,4 @@
-"""Reader of the raw DexYCB release layout (FACTS §4; NVlabs dex-ycb-toolkit), nothing pre-converted.
+"""Reader of the raw DexYCB release layout (docs/reference.md §4; NVlabs dex-ycb-toolkit), nothing pre-converted.
 
     <root>/calibration/extrinsics_<stamp>/extrinsics.yml   {extrinsics: {<serial>|apriltag: [12]}, master}
     <root>/<YYYYMMDD>-subject-XX/<YYYYMMDD_HHMMSS>/meta.yml, pose.npz, <serial>/labels_%06d.npz

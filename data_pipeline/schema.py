@@ -48,7 +48,6 @@ MAX_OBJECTS = 5
 NUM_POINTS = 100
 FINGERTIP_JOINTS = (4, 8, 12, 16, 20)  # thumb, index, middle, ring, little
 WRIST_JOINT = 0
-FINGER_NAMES = ("thumb", "index", "middle", "ring", "little")
 MOTION_ATTACHMENT = "motion.npz"
 OBJECTS_ATTACHMENT = "objects.npz"
 SEQUENCES_TOPIC = "/sequences"

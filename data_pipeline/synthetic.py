@@ -4,7 +4,7 @@ same reader as real data (:mod:`data_pipeline.dexycb`).
 ``ensure_dataset(source_cfg)`` generates into ``<source.root>/<key>/``, where ``key`` hashes the
 ``source.generator`` section (and GENERATOR_VERSION), so a different generator config regenerates
 and an existing complete folder is reused. The folder is written under a temporary name and renamed
-when complete. Written (FACTS §4 names; what the reader does not use is left out: images, seg):
+when complete. Written (docs/reference.md §4 names; what the reader does not use is left out: images, seg):
 
     calibration/extrinsics_<stamp>/extrinsics.yml   random cameras (camera -> master), apriltag, master
     calibration/intrinsics/<serial>_640x480.yml

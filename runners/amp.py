@@ -5,7 +5,7 @@ A discriminator D tells windows of *human* fingertip motion (stage-1 ``human_mot
 policy rollouts; the policy gets a style reward for fooling it, added to the task reward
 (``reward=amp``: sparse task terms; ``reward=amp_dense``: dense terms, the supplement's AMP-dense row).
 
-LSGAN form (Peng et al. 2021, FACTS §3)::
+LSGAN form (Peng et al. 2021, docs/reference.md §3)::
 
     L_D   = E_human[(D(x) - 1)^2] + E_policy[(D(x) + 1)^2] + gp * E_human[||dD/dx||^2]
     r_sty = max(0, 1 - 1/4 (D(x) - 1)^2)           (D = 1 -> 1, D = -1 -> 0)

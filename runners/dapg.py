@@ -20,7 +20,7 @@ behaviour-cloning term on demo pairs, the demos' "advantage" decaying with the i
 
     L = L_PPO + w_k * E_demo[-log pi(a_demo | s_demo)],     w_k = lambda0 * lambda1^k
 
-(λ0 = 1.0 — hand_dapg uses 1e-2 —, λ1 = 0.95; FACTS §3). rsl-rl's PPO advantages are normalised to
+(λ0 = 1.0 — hand_dapg uses 1e-2 —, λ1 = 0.95; docs/reference.md §3). rsl-rl's PPO advantages are normalised to
 unit std, the scale mjrl's demo advantage is relative to. Joint optimisation without copying
 ``PPO.update``: the BC term of a fresh demo minibatch is one of :class:`~runners.ppo.CappedLrPPO`'s
 ``extra_losses`` (back-propagated from the optimiser's wrapped ``zero_grad``, right before rsl-rl's

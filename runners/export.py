@@ -91,11 +91,3 @@ def run_onnx(path: str | os.PathLike, inputs: dict[str, np.ndarray]) -> np.ndarr
     from onnx.reference import ReferenceEvaluator
 
     return ReferenceEvaluator(str(path)).run(None, {k: v.astype(np.float32) for k, v in inputs.items()})[0]
-
-
-def onnx_bytes(path: str | os.PathLike) -> bytes:
-    with open(path, "rb") as f:
-        return f.read()
-
-
-

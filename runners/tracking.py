@@ -67,35 +67,26 @@ def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: 
     raise ConfigError(f"reward track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
 
 
-def check_predictor_fits(meta: dict, env, where: str, layout: list[str] | None = None) -> None:
-    """Refuse a predictor trained for another keypoint layout, label vocabulary or cloud size.
+def check_predictor_fits(meta: dict, env, where: str) -> None:
+    """Refuse a predictor trained for another label vocabulary, cloud size or object count.
 
-    ``meta`` is the predictor's ``meta`` (``vocab``, ``num_points``, ``max_objects``, ...); ``layout``
-    the human keypoint names the predictor was trained on (from its artifact), compared with the
-    env's ``keypoint_names`` when both are known.
+    ``meta`` is the predictor's ``meta`` (:attr:`trackrl.predictor.Predictor.meta`: ``vocab``,
+    ``num_points``, ``max_objects``, ...).
     """
     from trackrl.objects import NUM_LABELS
 
-    num_kp = int(env.keypoints.shape[1])
-    if "num_keypoints" in meta and int(meta["num_keypoints"]) != num_kp:
-        raise ArtifactError(f"{where}: predictor predicts {meta['num_keypoints']} keypoints, the robot "
-                            f"maps {num_kp}; retrain stage 2 for this keypoint layout")
-    names = getattr(env, "keypoint_names", None)
-    if layout is not None and names is not None and list(layout) != list(names):
-        raise ArtifactError(f"{where}: predictor keypoint layout {list(layout)} differs from the robot's "
-                            f"mapped layout {list(names)}; retrain stage 2 for this layout")
-    vocab = int(getattr(env, "num_labels", NUM_LABELS))
-    if "vocab" in meta and int(meta["vocab"]) != vocab:
+    vocab = NUM_LABELS
+    if int(meta["vocab"]) != vocab:
         raise ArtifactError(f"{where}: predictor label vocabulary has {meta['vocab']} labels, the task "
                             f"uses {vocab} (0 = none, DexYCB object ids); retrain stage 2")
     top = int(env.goal_label.max().item()) if env.goal_label.numel() else 0
-    if "vocab" in meta and top >= int(meta["vocab"]):
+    if top >= int(meta["vocab"]):
         raise ArtifactError(f"{where}: env goal label {top} is outside the predictor's vocabulary "
                             f"0..{int(meta['vocab']) - 1}")
-    if "num_points" in meta and int(meta["num_points"]) != int(env.object_clouds.shape[2]):
+    if int(meta["num_points"]) != int(env.object_clouds.shape[2]):
         raise ArtifactError(f"{where}: predictor takes {meta['num_points']} points per object cloud, the "
                             f"env gives {env.object_clouds.shape[2]}")
-    if "max_objects" in meta and int(env.object_clouds.shape[1]) > int(meta["max_objects"]):
+    if int(env.object_clouds.shape[1]) > int(meta["max_objects"]):
         raise ArtifactError(f"{where}: env has {env.object_clouds.shape[1]} objects, the predictor was "
                             f"trained for at most {meta['max_objects']}")
 
@@ -124,7 +115,7 @@ class TrackingReward:
 
             predictor = load_predictor(Artifact(Path(artifact)) if isinstance(artifact, (str, Path))
                                        else artifact, env.device)
-        check_predictor_fits(dict(getattr(predictor, "meta", {}) or {}), env, f"predictor {artifact}")
+        check_predictor_fits(predictor.meta, env, f"predictor {artifact}")
         self.env = env
         self.norm, self.scale, self.profile = norm, float(scale), bool(profile)
         self.device = torch.device(env.device)

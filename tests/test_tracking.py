@@ -105,7 +105,7 @@ def test_history_restarts_at_reset_random_predictor():
     assert len(inputs[0]) == 5 and len(inputs[1]) == 7
 
 
-def test_predictor_for_another_layout_or_vocabulary_is_refused():
+def test_predictor_for_another_vocabulary_or_cloud_size_is_refused():
     env = StateEnv()
     with pytest.raises(ArtifactError, match="vocabulary"):
         TrackingReward(env, predictor=build_model({**TINY, "vocab": 10}))
@@ -113,10 +113,6 @@ def test_predictor_for_another_layout_or_vocabulary_is_refused():
         TrackingReward(env, predictor=build_model({**TINY, "num_points": P * 2}))
     with pytest.raises(ArtifactError, match="at most"):
         TrackingReward(env, predictor=build_model({**TINY, "max_objects": 1}))
-    env.keypoint_names = ["thumb", "index", "middle", "ring", "little"]
-    from runners.tracking import check_predictor_fits
-    with pytest.raises(ArtifactError, match="layout"):
-        check_predictor_fits({}, env, "p", layout=["wrist", "index", "middle", "ring", "little"])
     with pytest.raises(ConfigError, match="norm"):
         TrackingReward(env, predictor=build_model(TINY), norm="l3")
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from trackrl.errors import DataError
 
-# DexYCB object ids (1-21) -> YCB names; FACTS §4.
+# DexYCB object ids (1-21) -> YCB names; docs/reference.md §4.
 DEXYCB_OBJECTS: dict[int, str] = {
     1: "002_master_chef_can", 2: "003_cracker_box", 3: "004_sugar_box", 4: "005_tomato_soup_can",
     5: "006_mustard_bottle", 6: "007_tuna_fish_can", 7: "008_pudding_box", 8: "009_gelatin_box",
@@ -27,7 +27,7 @@ DEXYCB_OBJECTS: dict[int, str] = {
     21: "061_foam_brick",
 }
 OBJECT_IDS: dict[str, int] = {v: k for k, v in DEXYCB_OBJECTS.items()}
-# Masses in kg (Calli et al. 2015; FACTS §5).
+# Masses in kg (Calli et al. 2015; docs/reference.md §5).
 OBJECT_MASS: dict[str, float] = {
     "002_master_chef_can": 0.414, "003_cracker_box": 0.411, "004_sugar_box": 0.514,
     "005_tomato_soup_can": 0.349, "006_mustard_bottle": 0.603, "007_tuna_fish_can": 0.171,

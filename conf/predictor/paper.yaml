@@ -1,5 +1,5 @@
 # Π_h as in the paper: causal transformer, 6 layers, 8 heads, hidden 512, context L = 16, MSE,
-# Gaussian noise on input keypoints only. Released-code choices in comments (FACTS §1).
+# Gaussian noise on input keypoints only. Released-code choices in comments (docs/reference.md §1).
 model:
   context: 16            # code: 8
   layers: 6

@@ -3,7 +3,7 @@
 #   r_style = max(0, 1 - (D - 1)^2 / 4): D tells human fingertip windows (stage-1 human_motion.mcap)
 #   from the robot's mapped fingertip windows; LSGAN targets +-1, gradient penalty on human samples.
 # D is trained once per PPO iteration by runners.amp:AMPPPO (selected by `algorithm`, merged over
-# agent.algorithm by runners/train.py). Values: FACTS §3 (MLP [1024, 512] ReLU, wd 1e-4, GP 10).
+# agent.algorithm by runners/train.py). Values: docs/reference.md §3 (MLP [1024, 512] ReLU, wd 1e-4, GP 10).
 method: amp
 scale: 0.1          # every term x this before PPO: as reward=task (the sparse task terms; amp_dense: as dense)
 task_terms: ${task.task_terms}

@@ -1,4 +1,4 @@
-# The privileged dense reward (IsaacGymEnvs AllegroKuka terms, FACTS §2) adapted per task: the task
+# The privileged dense reward (IsaacGymEnvs AllegroKuka terms, docs/reference.md §2) adapted per task: the task
 # yaml's `dense_terms`, plus the energy penalty on every preset (envs/rewards.py documents the schema).
 scale: 0.01          # every term x this before PPO: IsaacGymEnvs AllegroKuka runs its dense reward with reward_shaper scale_value 0.01
 task_terms: ${task.dense_terms}

@@ -22,7 +22,7 @@ randomize:
   arm_noise: 0.05        # rad, uniform on the arm's initial joints
   friction_scale: [0.8, 1.2]
   mass_scale: [0.8, 1.2]
-# AllegroKuka dense terms (FACTS §2); weights as in IsaacGymEnvs.
+# AllegroKuka dense terms (docs/reference.md §2); weights as in IsaacGymEnvs.
 dense_terms:
   fingertip_delta: {func: "envs.rewards:FingertipDelta", weight: 50.0}
   lift: {func: "envs.rewards:lift_height", weight: 20.0, params: {offset: 0.05, max_height: 0.5}}
