@@ -3,11 +3,11 @@
 #   python -m data_pipeline source=dexycb source.root=/data/dex-ycb
 # The cache key hashes `source` + `preprocess` (+ schema version), never artifacts_dir/force/strict.
 defaults:
+  - paths: default       # artifacts_dir (conf/paths/default.yaml)
   - source: synthetic
   - preprocess: default
   - _self_
 
-artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
 force: false     # rebuild the artifact (and regenerate synthetic data) even on a cache hit
 strict: false    # a problem in one sequence is fatal instead of skipping it with a warning
 

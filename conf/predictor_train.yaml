@@ -5,12 +5,12 @@
 # Stage 1 runs first only if its artifact (key: source + preprocess) is missing.
 # Cache key: hash(predictor group, human_motion digest, schema version); never device/force/resume.
 defaults:
+  - paths: default       # artifacts_dir (conf/paths/default.yaml)
   - source: synthetic
   - preprocess: default
   - predictor: paper
   - _self_
 
-artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
 device: auto     # auto (cuda if available, else cpu) | cpu | cuda | cuda:N
 force: false     # retrain stage 2 even on a cache hit (stage 1 is reused)
 resume: true     # continue from this key's last epoch checkpoint if one exists

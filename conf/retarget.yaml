@@ -4,13 +4,13 @@
 #   python -m trackrl.retarget -m robot=allegro,xhand,svh
 # Cached by key on (ik, robot, human_motion digest); stage 1 is built first if missing.
 defaults:
+  - paths: default       # artifacts_dir (conf/paths/default.yaml)
   - source: synthetic
   - preprocess: default
   - robot: allegro
   - retarget_ik@ik: default
   - _self_
 
-artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
 device: cpu
 force: false
 strict: false

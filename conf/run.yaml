@@ -8,6 +8,7 @@
 # The source/preprocess/predictor groups are the ones of conf/predictor_train.yaml: the same cache
 # keys find (or build) the same stage-1/2 artifacts.
 defaults:
+  - paths: default       # artifacts_dir (conf/paths/default.yaml)
   - source: synthetic
   - preprocess: default
   - predictor: paper
@@ -21,7 +22,6 @@ defaults:
   - _self_
   - scale: null          # demo | gpu: size presets (override the values below)
 
-artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
 device: auto             # auto (cuda if available, else cpu) | cpu | cuda | cuda:N — env (warp), PPO and Π_h (and stage 2 if it must train)
 seed: 0
 num_envs: 64

@@ -2,7 +2,7 @@
 object motion, and write the ``human_motion`` artifact (:mod:`data_pipeline.schema`).
 
 Public API (later stages call :func:`human_motion_artifact` with their own composed config, which
-must carry the ``source`` and ``preprocess`` groups and may carry ``artifacts_dir``/``strict``):
+must carry the ``source`` and ``preprocess`` groups and ``artifacts_dir`` (conf/paths), and may carry ``strict``):
 
     human_motion_artifact(cfg, force=False) -> Artifact   cached stage-1 artifact (built if absent)
     build_human_motion(cfg) -> Artifact                   the same, honouring cfg.force/cfg.strict
@@ -23,13 +23,12 @@ from data_pipeline import frames, schema
 from data_pipeline.dexycb import DexYCBReader, SequenceError, find_sequences
 from data_pipeline.hand_motion import Clip, process
 from trackrl import foxglove
-from trackrl.artifacts import Artifact, ArtifactWriter, cache_key, cached
+from trackrl.artifacts import Artifact, ArtifactWriter, artifacts_dir, cache_key, cached
 from trackrl.errors import ConfigError, DataError
 from trackrl.objects import DEXYCB_OBJECTS, surface_points
 from trackrl.stage import to_dict
 
 log = logging.getLogger(__name__)
-DEFAULT_ARTIFACTS_DIR = "outputs/artifacts"
 CHOICES = {"long_gap": ("split", "skip"), "left_hand": ("mirror", "skip")}
 
 
@@ -58,9 +57,8 @@ def human_motion_artifact(cfg, *, force: bool = False, strict: bool | None = Non
     regenerates a synthetic dataset)."""
     source, pre = _sections(cfg)
     strict = bool(cfg.get("strict", False)) if strict is None else strict
-    artifacts_dir = cfg.get("artifacts_dir") or DEFAULT_ARTIFACTS_DIR
     key = stage_key(cfg)
-    return cached(schema.STAGE, key, artifacts_dir,
+    return cached(schema.STAGE, key, artifacts_dir(cfg),
                   lambda path: write_human_motion(path, source, pre, key=key, strict=strict,
                                                   regenerate=force),
                   schema_version=schema.SCHEMA_VERSION, force=force)

@@ -53,6 +53,7 @@ import torch
 from trackrl.errors import ArtifactError, ConfigError, TrackrlError
 
 NORMS = ("l2sq", "l1mean")
+TRACK_FUNC = "runners.tracking:TrackingReward"   # the term's ``func`` in conf/reward/ours.yaml
 
 
 def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: torch.Tensor,

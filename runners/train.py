@@ -42,12 +42,10 @@ from runners.export import export_actor_onnx, policy_metadata
 from runners.rollout import rollout
 from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, train_cfg_from
-from runners.tracking import TrackingReward
+from runners.tracking import TRACK_FUNC, TrackingReward
 from trackrl import preempt
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.stage import setup_torch, to_dict
-
-TRACK_FUNC = "runners.tracking:TrackingReward"
 
 
 @dataclass

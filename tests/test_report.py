@@ -43,8 +43,18 @@ def sweep(tmp_path) -> Path:
 
 
 def test_method_inference():
+    """Runs written before the presets carried ``method`` (the fakes above, but amp) are told by their terms."""
     for m, r in REWARDS.items():
         assert method_of({"task": TASK, "reward": r}) == m
+
+
+def test_every_reward_preset_names_its_method():
+    from trackrl.stage import CONF_DIR, compose, to_dict
+
+    presets = sorted(p.stem for p in (CONF_DIR / "reward").glob("*.yaml"))
+    for preset in presets:
+        config = to_dict(compose("run", [f"reward={preset}"]))
+        assert config["reward"]["method"] == preset and method_of(config) == preset
 
 
 def test_table_curves_and_png(sweep):

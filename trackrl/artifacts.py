@@ -46,7 +46,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from trackrl.errors import ArtifactError
+from trackrl.errors import ArtifactError, ConfigError
 
 _MAGIC = b"\x89MCAP0\r\n"
 _LIBRARY = "trackrl"
@@ -346,6 +346,15 @@ class Artifact:
             raise
         except Exception as e:
             raise ArtifactError(f"{self.path}: attachment {name} is not a torch file ({e})") from e
+
+
+def artifacts_dir(cfg) -> str:
+    """The stage caches' root folder of a stage config: its ``artifacts_dir`` (conf/paths/default.yaml)."""
+    found = cfg.get("artifacts_dir") if hasattr(cfg, "get") else None
+    if not found:
+        raise ConfigError("config has no artifacts_dir: compose it with the paths group "
+                          "(conf/paths/default.yaml) or give artifacts_dir=<folder>")
+    return str(found)
 
 
 def artifact_path(artifacts_dir: str | os.PathLike, stage: str, key: str) -> Path:

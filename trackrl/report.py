@@ -19,8 +19,8 @@ succeeded; null when none ended). Curves over seeds are aligned by iteration; nu
 Final success = the mean of the non-null values of the last ``--last`` fraction of iterations (default
 0.1, at least one), or the evaluation rollout's success if training never ended an episode there.
 std over seeds is the population std (ddof 0). The method of a run is ``reward.method`` of its config
-(AMP/DAPG presets), else ``ours`` when the reward has the tracking term, else ``dense``/``task`` by
-which of the task's term sets it uses. A partial sweep is fine: missing runs are listed, not fatal.
+(every reward preset names it; runs written before that key existed are told by their terms).
+A partial sweep is fine: missing runs are listed, not fatal.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ METHOD_ORDER = ["ours", "dense", "task", "amp", "dapg", "amp_dense", "dapg_dense
 METHOD_LABEL = {"ours": "Ours (r_track + λ·r_task)", "dense": "PPO-DenseReward", "task": "PPO-TaskReward",
                 "amp": "AMP", "dapg": "DAPG", "amp_dense": "AMP with dense reward",
                 "dapg_dense": "DAPG with dense reward"}
-TRACK_FUNC = "runners.tracking:TrackingReward"
 
 
 @dataclass
@@ -75,13 +74,22 @@ class Report:
 
 
 def method_of(config: dict) -> str:
+    """``reward.method`` of the run's config (every conf/reward preset names its method)."""
     reward = config.get("reward") or {}
     if reward.get("method"):
         return str(reward["method"])
+    return _method_before_the_key(config)
+
+
+def _method_before_the_key(config: dict) -> str:
+    """The method of a run.mcap written before the ours/dense/task presets carried ``method``: ours
+    when the reward has the tracking term, else dense/task by which of the task's term sets it uses."""
+    from runners.tracking import TRACK_FUNC
+
+    reward, task = config.get("reward") or {}, config.get("task") or {}
     terms = {**(reward.get("task_terms") or {}), **(reward.get("terms") or {})}
     if any(isinstance(t, dict) and t.get("func") == TRACK_FUNC for t in terms.values()):
         return "ours"
-    task = config.get("task") or {}
     if reward.get("task_terms") == task.get("dense_terms"):
         return "dense"
     if reward.get("task_terms") == task.get("task_terms"):

@@ -43,7 +43,7 @@ import mujoco
 import numpy as np
 import torch
 
-from trackrl.artifacts import Artifact, ArtifactWriter, cache_key, cached
+from trackrl.artifacts import Artifact, ArtifactWriter, artifacts_dir, cache_key, cached
 from trackrl.errors import ConfigError, DataError
 from trackrl.schemas import INT, NUM, STR, obj
 from trackrl.stage import to_dict
@@ -235,7 +235,7 @@ def retargeted_artifact(cfg, *, force: bool | None = None, device: str | None = 
         print(f"[trackrl] retargeted {summary['sequences']} sequences to {robot.name}: fingertip error "
               f"{summary['error_mm']['mean']:.1f} mm mean, {summary['error_mm']['p95']:.1f} mm p95")
 
-    return cached(STAGE, key, c.get("artifacts_dir") or "outputs/artifacts", make,
+    return cached(STAGE, key, artifacts_dir(c), make,
                   schema_version=SCHEMA_VERSION, force=force)
 
 

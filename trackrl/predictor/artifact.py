@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackrl.artifacts import Artifact, ArtifactWriter, cache_key, cached
+from trackrl.artifacts import Artifact, ArtifactWriter, artifacts_dir, cache_key, cached
 from trackrl.errors import ArtifactError
 from trackrl.predictor.model import ModelConfig, Predictor
 from trackrl.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj
@@ -70,7 +70,6 @@ def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_d
     motion = open_motion(motion)
     pcfg = to_dict(cfg["predictor"])
     key = stage_key(pcfg, motion.digest)
-    artifacts_dir = cfg.get("artifacts_dir") or "outputs/artifacts"
     device = resolve_device(cfg.get("device", "auto"))
     setup_torch(str(device))
 
@@ -83,7 +82,7 @@ def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_d
                         resume=bool(cfg.get("resume", True)) and not force, tb_dir=tb_dir,
                         progress=bool(cfg.get("progress", True)), log=log)
 
-    return cached(STAGE, key, artifacts_dir, make, schema_version=SCHEMA_VERSION, force=force, log=log)
+    return cached(STAGE, key, artifacts_dir(cfg), make, schema_version=SCHEMA_VERSION, force=force, log=log)
 
 
 def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: str,
