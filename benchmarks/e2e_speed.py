@@ -54,7 +54,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from runners.distributed import RankInfo  # noqa: E402
-from runners.train import build_stage3, resolve_device  # noqa: E402
+from runners.train import build_stage3  # noqa: E402
+from trackrl.devices import resolve_device  # noqa: E402
 from trackrl.stage import CONF_DIR, compose, setup_torch, to_dict  # noqa: E402
 
 OPTIONS = {

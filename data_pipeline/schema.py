@@ -48,6 +48,9 @@ MAX_OBJECTS = 5
 NUM_POINTS = 100
 FINGERTIP_JOINTS = (4, 8, 12, 16, 20)  # thumb, index, middle, ring, little
 WRIST_JOINT = 0
+# the arrays of motion.npz (documented above) -> their number of dims
+MOTION_NDIM = {"fingertips": 3, "wrist": 2, "object_pos": 3, "object_quat": 3, "seq_start": 1,
+               "seq_object_ids": 2, "seq_goal": 1, "seq_split": 1, "seq_mirrored": 1}
 MOTION_ATTACHMENT = "motion.npz"
 OBJECTS_ATTACHMENT = "objects.npz"
 SEQUENCES_TOPIC = "/sequences"

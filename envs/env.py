@@ -43,6 +43,7 @@ from envs.robots import load_robot
 from envs.tasks import scene
 from envs.tasks.base import FAILURES
 from envs.tasks.registry import make_task
+from trackrl.devices import resolve_device
 from trackrl.errors import ConfigError
 from trackrl.stage import compose, to_dict
 
@@ -55,20 +56,16 @@ def make_env(overrides=(), config_name: str = "env") -> "TrackEnv":
 
 
 def _warp_device(device: str) -> str:
-    device = str(device)
-    if device == "auto":  # the run config's default: the GPU when there is one
-        device = "cuda" if torch.cuda.is_available() and wp.get_cuda_device_count() > 0 else "cpu"
+    """The warp device of the resolved ``device`` (:func:`trackrl.devices.resolve_device`): warp
+    names GPUs by index and must see the GPU torch sees."""
+    device = resolve_device(device)
     if device == "cpu":
-        return "cpu"
-    if device.startswith("cuda"):
-        dev = device if ":" in device else "cuda:0"
-        if not torch.cuda.is_available() or wp.get_cuda_device_count() == 0:
-            raise ConfigError(f"device={device!r}: no CUDA device here (torch sees "
-                              f"{torch.cuda.device_count()}, warp {wp.get_cuda_device_count()}); use device=cpu")
-        if int(dev.split(":")[1]) >= wp.get_cuda_device_count():
-            raise ConfigError(f"device={device!r}: only {wp.get_cuda_device_count()} CUDA device(s)")
-        return dev
-    raise ConfigError(f"device={device!r} is not a device; use 'auto', 'cpu' or 'cuda[:N]'")
+        return device
+    dev = device if ":" in device else "cuda:0"
+    if int(dev.split(":")[1]) >= wp.get_cuda_device_count():
+        raise ConfigError(f"device={device!r}: warp sees {wp.get_cuda_device_count()} CUDA device(s), "
+                          f"torch {torch.cuda.device_count()}")
+    return dev
 
 
 class TrackEnv(VecEnv):

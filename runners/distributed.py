@@ -6,9 +6,9 @@ initialises an NCCL process group (NCCL only: there is no CPU/gloo path), broadc
 and critic before learning, all-reduces gradients (and the adaptive-KL mean) each update, and disables
 TensorBoard and checkpoints on ranks != 0. This module holds the rest, the rank rules of trackrl:
 
-* :class:`RankInfo` (from torchrun's env vars) and :func:`resolve_device`: ``device=cuda``/``auto``
-  becomes ``cuda:LOCAL_RANK`` for the env (warp), PPO and the rank's own Π_h copy; ``device=cpu`` or a
-  ``LOCAL_RANK`` without a visible GPU is a :class:`ConfigError`.
+* :class:`RankInfo` (from torchrun's env vars), which :func:`trackrl.devices.resolve_device` takes:
+  ``device=cuda``/``auto`` becomes ``cuda:LOCAL_RANK`` for the env (warp), PPO and the rank's own Π_h
+  copy; ``device=cpu`` or a ``LOCAL_RANK`` without a visible GPU is a :class:`ConfigError`.
 * :func:`rank_seed`: rank r seeds env, torch and numpy with ``seed + r * RANK_SEED_STRIDE`` so ranks
   sample different worlds and action noise; rank 0 keeps ``seed`` (a 1-GPU run is unchanged).
   :func:`shared_init` builds the networks from the common ``seed`` on every rank: rsl-rl broadcasts
@@ -83,33 +83,6 @@ class RankInfo:
 def is_writer(info: RankInfo) -> bool:
     """Rank 0 writes run.mcap, ONNX, checkpoints and TensorBoard; the other ranks write nothing."""
     return info.is_writer
-
-
-def resolve_device(device: str, info: RankInfo) -> str:
-    """The torch/warp device of this rank for the config value ``device`` (cpu | cuda | cuda:N | auto)."""
-    device = str(device)
-    if not info.distributed:
-        if device == "auto":
-            return "cuda" if torch.cuda.is_available() else "cpu"
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise ConfigError(f"device={device}: CUDA is not available on this machine (use device=cpu)")
-        return device
-    where = f"WORLD_SIZE={info.world_size} (torchrun)"
-    if not device.startswith("cuda") and device != "auto":
-        raise ConfigError(f"device={device} with {where}: rsl-rl's multi-GPU training is NCCL on CUDA only; "
-                          f"use device=cuda (each rank takes cuda:LOCAL_RANK), or run one process without torchrun")
-    if not torch.cuda.is_available():
-        raise ConfigError(f"device={device} with {where}: CUDA is not available on this machine")
-    visible = torch.cuda.device_count()
-    if info.local_rank >= visible:
-        raise ConfigError(f"LOCAL_RANK={info.local_rank} but only {visible} GPU(s) are visible "
-                          f"(CUDA_VISIBLE_DEVICES={os.environ.get('CUDA_VISIBLE_DEVICES', 'unset')}): "
-                          f"use --nproc_per_node <= {visible}")
-    own = f"cuda:{info.local_rank}"
-    if device not in ("cuda", "auto", own):
-        raise ConfigError(f"device={device} with {where}: rank {info.rank} must use {own} (rsl-rl requires "
-                          f"cuda:LOCAL_RANK); give device=cuda")
-    return own
 
 
 def rank_seed(seed: int, info: RankInfo) -> int:

@@ -125,7 +125,8 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     from runners.rollout import rollout
     from runners.run_artifact import write_rollout
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
-    from runners.train import _predictor_upstream, build_env, env_reward_cfg, find_tracking_term, resolve_device
+    from runners.train import _predictor_upstream, build_env, env_reward_cfg, find_tracking_term
+    from trackrl.devices import resolve_device
     from trackrl.artifacts import ArtifactWriter, file_digest
 
     p = to_dict(cfg)

@@ -45,6 +45,7 @@ from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, tr
 from runners.tracking import TRACK_FUNC, TrackingReward
 from trackrl import preempt
 from trackrl.errors import ConfigError, TrackrlError
+from trackrl.devices import resolve_device
 from trackrl.stage import setup_torch, to_dict
 
 
@@ -58,11 +59,6 @@ class RunResult:
     curves: list[dict] = field(default_factory=list)
     eval: dict = field(default_factory=dict)
     resumed_from: int | None = None
-
-
-def resolve_device(device: str, rank: RankInfo | None = None) -> str:
-    """cpu | cuda | cuda:N | auto -> this process's device (``cuda:LOCAL_RANK`` under torchrun)."""
-    return distributed.resolve_device(device, rank or RankInfo.from_env())
 
 
 ENV_KEYS = ("task", "robot", "sim", "num_envs", "device", "seed", "episode_length")

@@ -21,7 +21,8 @@ import pytest
 import torch
 
 from runners import distributed
-from runners.distributed import RankInfo, rank_seed, resolve_device, writer_first
+from runners.distributed import RankInfo, rank_seed, writer_first
+from trackrl.devices import resolve_device
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.stage import compose
 
@@ -186,7 +187,7 @@ def test_rank1_writes_nothing_resumes_rank0s_checkpoint_and_seeds_its_own_worlds
     import runners.train as train_mod
 
     # the CPU stand-in for cuda:LOCAL_RANK (rsl-rl runs single-process here: WORLD_SIZE is unset)
-    monkeypatch.setattr(train_mod.distributed, "resolve_device", lambda device, info: "cpu")
+    monkeypatch.setattr(train_mod, "resolve_device", lambda device, rank=None: "cpu")
     seen = []
     real_build = train_mod.build_env
 

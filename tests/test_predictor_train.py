@@ -5,9 +5,10 @@ import pytest
 import torch
 
 from trackrl.artifacts import ArtifactWriter
+from trackrl.devices import resolve_device
 from trackrl.errors import ArtifactError, ConfigError, DataError
 from trackrl.predictor import IncrementalPredictor, load_predictor, predictor_artifact
-from trackrl.predictor import train as train_mod
+from trackrl.predictor import fit as train_mod
 from trackrl.predictor.artifact import metrics
 from trackrl.predictor.data import load_motion
 from trackrl.stage import compose, to_dict
@@ -217,7 +218,7 @@ def test_bad_inputs(human_motion_artifact, cfg_overrides, tmp_path):
         load_predictor(human_motion_artifact.path)
     with pytest.raises(ConfigError, match="CUDA is not available"):
         if not torch.cuda.is_available():
-            train_mod.resolve_device("cuda")
+            resolve_device("cuda")
         else:
             raise ConfigError("CUDA is not available (skipped: machine has CUDA)")
 

@@ -19,7 +19,7 @@ from runners.runner import InstrumentedEnv
 from runners.train import train
 from trackrl import preempt
 from trackrl.errors import ConfigError
-from trackrl.predictor import train as predictor_train
+from trackrl.predictor import fit as predictor_fit
 from trackrl.predictor.data import load_motion
 from trackrl.stage import compose, to_dict
 
@@ -86,19 +86,19 @@ def test_stage2_stops_after_the_current_epoch_and_continues(human_motion_artifac
         "predictor.train.window=16", "predictor.train.batch_size=8", "predictor.train.warmup_steps=10",
         "predictor.train.epochs=3", "predictor.train.checkpoint_every=3"]))["predictor"]
     motion, ckpt, cpu = load_motion(human_motion_artifact), tmp_path / "checkpoint.pt", torch.device("cpu")
-    real = predictor_train.compute_loss
+    real = predictor_fit.compute_loss
 
     def loss_then_signal(*a, **k):  # the first training step of epoch 0
-        monkeypatch.setattr(predictor_train, "compute_loss", real)
+        monkeypatch.setattr(predictor_fit, "compute_loss", real)
         os.kill(os.getpid(), signal.SIGUSR1)
         return real(*a, **k)
-    monkeypatch.setattr(predictor_train, "compute_loss", loss_then_signal)
+    monkeypatch.setattr(predictor_fit, "compute_loss", loss_then_signal)
     with pytest.raises(SystemExit) as stop:
         with preempt.stop_on_signals():
-            predictor_train.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False, log=lambda s: None)
+            predictor_fit.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False, log=lambda s: None)
     assert stop.value.code == 128 + signal.SIGUSR1
     saved = torch.load(ckpt, weights_only=False)       # epoch 0 is no checkpoint_every epoch: saved for the stop
     assert saved["epoch"] == 1 and [h["epoch"] for h in saved["history"]] == [0]
-    _, history, timing = predictor_train.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False,
+    _, history, timing = predictor_fit.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False,
                                                          log=lambda s: None)
     assert [h["epoch"] for h in history] == [0, 1, 2] and timing["steps_run"] == 2 * history[0]["step"]

@@ -11,10 +11,12 @@ Public API (the PPO stage codes against this)::
     predictor_artifact(cfg) -> Artifact                # stages 1-2 for a predictor_train config
 
 Modules: ``model`` (the network), ``incremental`` (ring-buffer decoding), ``data`` (windows,
-augmentation), ``train`` (Hydra job), ``evaluate`` (metrics vs baselines), ``artifact`` (schema).
+augmentation), ``fit`` (the training loop), ``evaluate`` / ``guidance`` (metrics vs baselines),
+``artifact`` (the schema, writer and readers), ``build`` (the cached job), ``train`` (the command).
 """
 
-from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, load_predictor, predictor_artifact
+from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, load_predictor
+from trackrl.predictor.build import predictor_artifact
 from trackrl.predictor.incremental import IncrementalPredictor
 from trackrl.predictor.model import ModelConfig, Predictor, build_model
 

@@ -1,5 +1,5 @@
-"""The ``predictor`` artifact (stage 2 output), schema version 1, and the functions that make and
-load it.
+"""The ``predictor`` artifact (stage 2 output), schema version 1: its key, writer and readers
+(:mod:`trackrl.predictor.build` trains and caches it).
 
 SCHEMA. File ``<artifacts_dir>/predictor/<key>/predictor.mcap`` with key =
 ``cache_key(predictor config group, human_motion digest, SCHEMA_VERSION, MODEL_REVISION)``:
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackrl.artifacts import Artifact, ArtifactWriter, artifacts_dir, cache_key, cached
+from trackrl.artifacts import Artifact, ArtifactWriter, cache_key
 from trackrl.errors import ArtifactError
 from trackrl.predictor.model import ModelConfig, Predictor
 from trackrl.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj
@@ -37,7 +37,6 @@ SCHEMA_VERSION = 1
 # bumped whenever the network computes a different function for the same config: part of the key,
 # so artifacts trained by older code are not mistaken for current ones
 MODEL_REVISION = 2
-PLOT_NAME = "predictor_eval.png"
 MODEL_CONFIG_SCHEMA = obj({"context": INT, "layers": INT, "heads": INT, "hidden": INT, "mlp_ratio": INT,
                            "pointnet": INT_LIST, "max_objects": INT, "num_points": INT, "vocab": INT,
                            "position": STR, "max_timestep": INT, "output": STR, "fps": NUM},
@@ -47,60 +46,18 @@ METRICS_SCHEMA = obj({"eval": {**ANY_MAP, "properties": {"split": STR, "sequence
                      title="validation errors (trackrl.predictor.evaluate), timings, printed table")
 TRAIN_LOG_SCHEMA = obj({"epoch": INT, "step": INT, "train_loss": NUM, "val_loss": NUM},
                        required=["epoch", "step", "train_loss"], title="one training epoch")
-CHECKPOINT_NAME = "checkpoint.pt"
 
 
 def stage_key(predictor_cfg: dict, motion_digest: str) -> str:
     return cache_key(predictor_cfg, motion_digest, SCHEMA_VERSION, MODEL_REVISION)
 
 
-def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_dir: Path | None = None,
-                       log=print) -> Artifact:
-    """The stage-2 artifact for ``cfg`` (a ``predictor_train`` config): stage 1 is taken from its
-    cache or built (``data_pipeline.human_motion_artifact``) unless ``motion`` is given, then
-    stage 2 from its cache or trained now (``cfg.force`` retrains; ``cfg.resume`` continues from
-    the key's checkpoint)."""
-    from trackrl.predictor.data import load_motion, open_motion
-    from trackrl.stage import setup_torch, to_dict
-    from trackrl.predictor.train import resolve_device
-
-    if motion is None:
-        from data_pipeline import human_motion_artifact
-        motion = human_motion_artifact(cfg)
-    motion = open_motion(motion)
-    pcfg = to_dict(cfg["predictor"])
-    key = stage_key(pcfg, motion.digest)
-    device = resolve_device(cfg.get("device", "auto"))
-    setup_torch(str(device))
-
-    force = bool(cfg.get("force", False))
-
-    def make(path: Path) -> None:
-        data = load_motion(motion)
-        # force retrains from scratch; otherwise an interrupted run's checkpoint is continued
-        train_and_write(pcfg, data, path, key=key, motion_digest=motion.digest, device=device,
-                        resume=bool(cfg.get("resume", True)) and not force, tb_dir=tb_dir,
-                        progress=bool(cfg.get("progress", True)), log=log)
-
-    return cached(STAGE, key, artifacts_dir(cfg), make, schema_version=SCHEMA_VERSION, force=force, log=log)
-
-
-def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: str,
-                    device: torch.device, resume: bool, tb_dir: Path | None, progress: bool, log=print):
-    from trackrl.predictor.evaluate import evaluate, format_table, plot, viz_sequences
-    from trackrl.predictor.train import train_predictor
-
-    path = Path(path)
-    model, history, timing = train_predictor(pcfg, data, path.parent / CHECKPOINT_NAME, device=device,
-                                             resume=resume, tb_dir=tb_dir, progress=progress, log=log)
-    data_dev = data.to(device)
-    metrics = evaluate(model, data_dev, pcfg["eval"], timing["window"])
-    table = format_table(metrics)
-    log(table)
-    viz = viz_sequences(model, data_dev, int(pcfg["eval"].get("viz_sequences", 3)))
+def write_predictor(path: Path, pcfg: dict, model: Predictor, *, fps: float, key: str, motion_digest: str,
+                    metrics: dict, timing: dict, table: str, history: list[dict], viz) -> None:
+    """Write ``predictor.mcap`` (the SCHEMA above) for a trained ``model`` (moved to the CPU)."""
     cpu = model.to("cpu")
     with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION,
-                        config={**pcfg, "fps": data.fps}, upstream={"human_motion": motion_digest},
+                        config={**pcfg, "fps": fps}, upstream={"human_motion": motion_digest},
                         key=key) as w:
         w.attach_torch("model.pt", {"model_config": cpu.cfg.to_dict(), "state_dict": cpu.state_dict()})
         w.attach_arrays("normalization.npz", cpu.normalization())
@@ -108,10 +65,7 @@ def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: st
         w.write("/predictor/metrics", {"eval": metrics, "timing": timing, "table": table}, schema=METRICS_SCHEMA)
         for h in history:
             w.write("/predictor/train_log", h, schema=TRAIN_LOG_SCHEMA)
-        _write_rollouts(w, viz, data.fps)
-    plot(metrics, path.parent / PLOT_NAME, title=f"Π_h ({pcfg['model']['layers']} layers, "
-                                                  f"hidden {pcfg['model']['hidden']})")
-    log(f"[predictor] eval plot -> {path.parent / PLOT_NAME}")
+        _write_rollouts(w, viz, fps)
 
 
 def _write_rollouts(w: ArtifactWriter, viz, fps: float) -> None:

@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from data_pipeline import schema
 from trackrl.artifacts import Artifact
 from trackrl.errors import ArtifactError, ConfigError, DataError
 
-MOTION_STAGE = "human_motion"
-MOTION_SCHEMA_VERSION = 1
-_MOTION_KEYS = {"fingertips": 3, "wrist": 2, "object_pos": 3, "object_quat": 3, "seq_start": 1,
-                "seq_object_ids": 2, "seq_goal": 1, "seq_split": 1}  # name -> ndim
+# the arrays of motion.npz this stage reads (seq_mirrored is for people, not for Π_h)
+_READ = ("fingertips", "wrist", "object_pos", "object_quat", "seq_start", "seq_object_ids", "seq_goal",
+         "seq_split")
 
 
 def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
@@ -75,27 +75,28 @@ class MotionData:
 def open_motion(path_or_artifact) -> Artifact:
     if isinstance(path_or_artifact, Artifact):
         art = path_or_artifact
-        if art.meta.stage != MOTION_STAGE or art.meta.schema_version != MOTION_SCHEMA_VERSION:
+        if art.meta.stage != schema.STAGE or art.meta.schema_version != schema.SCHEMA_VERSION:
             raise ArtifactError(f"{art.path}: is a '{art.meta.stage}' v{art.meta.schema_version} artifact, "
-                                f"the predictor reads '{MOTION_STAGE}' v{MOTION_SCHEMA_VERSION}")
+                                f"the predictor reads '{schema.STAGE}' v{schema.SCHEMA_VERSION}")
         return art
-    return Artifact(Path(path_or_artifact), stage=MOTION_STAGE, schema_version=MOTION_SCHEMA_VERSION)
+    return Artifact(Path(path_or_artifact), stage=schema.STAGE, schema_version=schema.SCHEMA_VERSION)
 
 
 def load_motion(path_or_artifact) -> MotionData:
     """Validate and load a human_motion artifact (one ArtifactError naming the file and the field)."""
     art = open_motion(path_or_artifact)
-    m = art.arrays("motion.npz")
-    o = art.arrays("objects.npz")
-    where = f"{art.path} (motion.npz)"
-    for k, nd in _MOTION_KEYS.items():
+    m = art.arrays(schema.MOTION_ATTACHMENT)
+    o = art.arrays(schema.OBJECTS_ATTACHMENT)
+    where = f"{art.path} ({schema.MOTION_ATTACHMENT})"
+    for k in _READ:
+        nd = schema.MOTION_NDIM[k]
         if k not in m:
-            raise ArtifactError(f"{where}: missing array '{k}' (schema v{MOTION_SCHEMA_VERSION})")
+            raise ArtifactError(f"{where}: missing array '{k}' (schema v{schema.SCHEMA_VERSION})")
         if m[k].ndim != nd:
             raise ArtifactError(f"{where}: '{k}' has {m[k].ndim} dims, expected {nd}")
     for k in ("ids", "points"):
         if k not in o:
-            raise ArtifactError(f"{art.path} (objects.npz): missing array '{k}'")
+            raise ArtifactError(f"{art.path} ({schema.OBJECTS_ATTACHMENT}): missing array '{k}'")
     t, s = m["fingertips"].shape[0], m["seq_goal"].shape[0]
     if m["fingertips"].shape[1:] != (5, 3):
         raise ArtifactError(f"{where}: fingertips shape {m['fingertips'].shape}, expected [T, 5, 3]")
@@ -111,7 +112,7 @@ def load_motion(path_or_artifact) -> MotionData:
     ids = m["seq_object_ids"].astype(np.int64)
     missing = sorted({int(i) for i in ids.flat if i != 0 and int(i) not in row_of})
     if missing:
-        raise ArtifactError(f"{art.path}: object ids {missing} used by sequences have no cloud in objects.npz")
+        raise ArtifactError(f"{art.path}: object ids {missing} used by sequences have no cloud in {schema.OBJECTS_ATTACHMENT}")
     rows = np.vectorize(lambda i: row_of.get(int(i), -1) if i != 0 else -1, otypes=[np.int64])(ids) \
         if ids.size else ids
     fps = float(((art.meta.config or {}).get("preprocess") or {}).get("fps", 20.0))

@@ -1,264 +1,30 @@
-"""Stage 2 job: train Π_h on ``human_motion.mcap`` and write ``predictor.mcap``.
+"""Stage 2 command: train Π_h on ``human_motion.mcap`` and write ``predictor.mcap``.
 
     python -m trackrl.predictor.train                     # conf/predictor_train.yaml (predictor=paper)
     python -m trackrl.predictor.train predictor=tiny device=cpu
 
-Teacher forcing over windows of the training split (:mod:`trackrl.predictor.data`), loss on the
-normalised next-step error (MSE; ``l1`` as in the released code), Gaussian noise on *input*
-keypoints only, scene-consistent augmentation, AdamW with linear warmup + cosine decay, gradient
-clipping, bf16 autocast on CUDA. A checkpoint is written after every ``checkpoint_every`` epochs
-(and the last) next to the artifact, with the validation loss;
-``resume=true`` continues from it (same data order: each epoch's shuffle and augmentation are
-seeded by (seed, epoch)). A stop signal (:mod:`trackrl.preempt`: preemption, a time limit) ends the
-job after the current epoch with its checkpoint; launched again, it continues. A non-finite loss
-stops the job with one message and leaves the last good checkpoint in place. TensorBoard scalars go
-to the Hydra run folder.
+Stage 1 is built first if its artifact is missing; a cache hit does nothing. The job is
+:func:`trackrl.predictor.build.predictor_artifact`; TensorBoard scalars go to the Hydra run folder.
+A stop signal (:mod:`trackrl.preempt`) ends training after the current epoch with its checkpoint.
 """
 
 from __future__ import annotations
 
-import math
-import os
-import time
 from pathlib import Path
 
-import torch
-import torch.nn.functional as F
+import hydra
+from hydra.core.hydra_config import HydraConfig
 
 from trackrl import preempt
-from trackrl.errors import ConfigError, TrackrlError
-from trackrl.predictor.data import (MotionData, augment, check_trainable, gather,
-                                    normalization_stats, tile_windows)
-from trackrl.predictor.model import ModelConfig, Predictor, build_model
+from trackrl.predictor.build import predictor_artifact
+from trackrl.stage import CONF_DIR, user_errors
 
 
-class TrainingDiverged(TrackrlError):
-    """The training loss became NaN/inf."""
-
-
-def resolve_device(name: str) -> torch.device:
-    name = str(name or "auto")
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"device={name}: CUDA is not available on this machine (use device=cpu or auto)")
-    try:
-        return torch.device(name)
-    except RuntimeError as e:
-        raise ConfigError(f"device={name!r} is not a torch device ({e})") from None
-
-
-def compute_loss(pred: torch.Tensor, target: torch.Tensor, score: torch.Tensor, scale: torch.Tensor,
-                 kind: str) -> torch.Tensor:
-    """Mean over scored positions of the per-coordinate error in units of ``scale`` (out_std)."""
-    err = (pred - target) / scale
-    per = err.pow(2) if kind == "mse" else err.abs()
-    w = score[..., None, None].float()
-    return (per * w).sum() / (w.sum() * 15).clamp_min(1)
-
-
-def lr_factor(step: int, total: int, warmup: int, min_ratio: float) -> float:
-    if step < warmup:
-        return (step + 1) / warmup
-    p = (step - warmup) / max(1, total - warmup)
-    return min_ratio + (1 - min_ratio) * 0.5 * (1 + math.cos(math.pi * min(1.0, p)))
-
-
-def make_model(pcfg: dict, data: MotionData, train_seqs: torch.Tensor) -> Predictor:
-    mcfg = ModelConfig.from_dict({**pcfg["model"], "fps": data.fps})
-    model = build_model(mcfg)
-    mean, std, dstd = normalization_stats(data, train_seqs)
-    model.set_normalization(mean, std, dstd if mcfg.output == "delta" else std)
-    return model
-
-
-def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: torch.device,
-                    resume: bool = True, tb_dir: Path | None = None, progress: bool = True,
-                    log=print) -> tuple[Predictor, list[dict], dict]:
-    """Train and return (model on ``device`` in eval mode, per-epoch log, timing)."""
-    tc = pcfg["train"]
-    if tc["loss"] not in ("mse", "l1"):
-        raise ConfigError(f"predictor.train.loss={tc['loss']!r}; expected mse or l1")
-    ctx = int(pcfg["model"]["context"])
-    train_seqs = check_trainable(data, ctx)
-    val_seqs = data.sequences(1)
-    torch.manual_seed(int(tc["seed"]))  # the initial weights
-    model = make_model(pcfg, data, train_seqs).to(device)
-    r = model.cfg.receptive_field
-    longest = int(data.lengths[train_seqs].max())
-    window = min(int(tc["window"]), longest - 1)   # no longer than the longest sequence needs
-    windows = tile_windows(data, train_seqs, window, r)
-    val_windows = tile_windows(data, val_seqs, window, r) if val_seqs.numel() else None
-    data = data.to(device)
-    bs = int(tc["batch_size"])
-    spe = math.ceil(windows.shape[0] / bs)
-    total = int(tc["epochs"]) * spe
-    warm = min(int(tc["warmup_steps"]), max(1, total // 10))
-    opt = torch.optim.AdamW(model.parameters(), lr=float(tc["lr"]), weight_decay=float(tc["weight_decay"]))
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, total, warm, float(tc["min_lr_ratio"])))
-    epoch, step, history = 0, 0, []
-    # Model selection: a 19 M-parameter model overfits a small data set (the synthetic default: best
-    # validation loss near epoch 200 of 2000, then rising 7x), so the weights of the best validation
-    # check are kept and returned (``select: best_val``); ``patience`` ends training once that many
-    # epochs passed without a new best.
-    select = str(tc.get("select", "best_val"))
-    if select not in ("best_val", "last"):
-        raise ConfigError(f"predictor.train.select={select!r}; expected best_val or last")
-    patience = tc.get("patience")
-    best = None  # {"epoch", "val_loss", "state"}: the best validation check so far
-
-    def out_of_patience(last_epoch: int) -> bool:
-        return patience is not None and best is not None and last_epoch - best["epoch"] >= int(patience)
-    if resume and ckpt_path.is_file():
-        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optim"])
-        sched.load_state_dict(ck["sched"])
-        epoch, step, history, best = ck["epoch"], ck["step"], ck["history"], ck.get("best")
-        log(f"[predictor] resumed from {ckpt_path}: epoch {epoch}, step {step}")
-    writer = None
-    if tb_dir is not None:
-        from torch.utils.tensorboard import SummaryWriter
-        writer = SummaryWriter(str(tb_dir))
-    autocast = device.type == "cuda" and bool(tc.get("bf16", True))
-    log(f"[predictor] {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M params, "
-        f"{windows.shape[0]} windows of {window} steps (receptive field {r}), {spe} steps/epoch, "
-        f"{total} steps on {device}")
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=total, initial=step, desc="predictor", dynamic_ncols=True, mininterval=2)
-    t0, steps_run = time.perf_counter(), 0
-    noise = float(tc["input_noise"])
-    every = max(1, int(tc.get("checkpoint_every", 1)))
-    aug = dict(rotate_z=float(tc["rotate_z"]), translate_xy=float(tc["translate_xy"]),
-               cloud_noise=float(tc["cloud_noise"]), random_distractors=int(tc["random_distractors"]),
-               object_subsample=tc["object_subsample"])
-    done = bool(history) and out_of_patience(history[-1]["epoch"])   # a resumed run that had stopped
-    while epoch < int(tc["epochs"]) and not done:
-        model.train()
-        gen = torch.Generator(device=device).manual_seed(int(tc["seed"]) * 100003 + epoch)
-        order = torch.randperm(windows.shape[0], generator=torch.Generator().manual_seed(
-            int(tc["seed"]) * 100003 + epoch))
-        losses = []
-        for i in range(spe):
-            b = gather(data, windows[order[i * bs:(i + 1) * bs]].to(device), window, r)
-            b = augment(b, data, gen, **aug)
-            kp_in = b.kp + noise * torch.randn(b.kp.shape, generator=gen, device=device) if noise > 0 else b.kp
-            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
-                pred = model(kp_in, b.clouds, b.obj_mask, b.label, timestep=b.timestep)
-            loss = compute_loss(pred.float(), b.target, b.score, model.out_std, tc["loss"])
-            lv = float(loss.detach())
-            if not math.isfinite(lv):
-                raise TrainingDiverged(
-                    f"predictor training: loss became {lv} at step {step} (epoch {epoch}); stopped. The "
-                    f"last good checkpoint is kept at {ckpt_path}" + ("" if ckpt_path.is_file() else
-                    " (none yet: failed in the first epoch)") + ". Try a lower predictor.train.lr.")
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), float(tc["grad_clip"]))
-            opt.step()
-            sched.step()
-            step += 1
-            steps_run += 1
-            losses.append(lv)
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(epoch=epoch, loss=f"{lv:.4f}")
-            if writer is not None:
-                writer.add_scalar("train/loss", lv, step)
-                writer.add_scalar("train/lr", sched.get_last_lr()[0], step)
-        entry = {"epoch": epoch, "step": step, "train_loss": sum(losses) / len(losses)}
-        epoch += 1
-        keep = epoch % every == 0 or epoch == int(tc["epochs"])
-        if keep and val_windows is not None and val_windows.numel():
-            entry["val_loss"] = validation_loss(model, data, val_windows, window, r, tc["loss"],
-                                                int(pcfg["eval"]["batch_size"]), autocast)
-        history.append(entry)
-        if "val_loss" in entry and (best is None or entry["val_loss"] < best["val_loss"]):
-            best = {"epoch": entry["epoch"], "val_loss": entry["val_loss"],
-                    "state": {k: v.detach().clone().cpu() for k, v in model.state_dict().items()}}
-        stop = "val_loss" in entry and out_of_patience(entry["epoch"])
-        if writer is not None:
-            for k in ("train_loss", "val_loss"):
-                if k in entry:
-                    writer.add_scalar(f"epoch/{k}", entry[k], step)
-        if keep or stop:  # small data sets make short epochs: checkpoint every `checkpoint_every` epochs
-            save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history, best)
-        if stop:
-            log(f"[predictor] no better validation loss for {patience} epochs (best {best['val_loss']:.4g} at "
-                f"epoch {best['epoch']}): stopping at epoch {epoch - 1}")
-            break
-        if epoch < int(tc["epochs"]) and preempt.received():  # a stop signal: leave at this epoch's end,
-            if not keep:                                         # resumable from its checkpoint
-                save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history, best)
-            for closing in (bar, writer):
-                if closing is not None:
-                    closing.close()
-            preempt.check("epoch", epoch - 1)
-    if bar is not None:
-        bar.close()
-    if writer is not None:
-        writer.close()
-    dt = time.perf_counter() - t0
-    timing = {"train_seconds": dt, "steps_run": steps_run, "total_steps": step,
-              "steps_per_second": steps_run / dt if dt > 0 else 0.0, "device": str(device),
-              "window": window, "windows": int(windows.shape[0]), "epochs_run": epoch,
-              "select": select, "selected_epoch": epoch - 1,
-              "best_val_loss": None if best is None else best["val_loss"]}
-    if select == "best_val" and best is not None:
-        model.load_state_dict(best["state"])
-        timing["selected_epoch"] = best["epoch"]
-        log(f"[predictor] weights of epoch {best['epoch']} (best validation loss {best['val_loss']:.4g})")
-    return model.eval(), history, timing
-
-
-@torch.no_grad()
-def validation_loss(model, data, windows, window, r, kind, bs, autocast) -> float:
-    model.eval()
-    tot, n = 0.0, 0.0
-    for i in range(0, windows.shape[0], bs):
-        b = gather(data, windows[i:i + bs].to(data.fingertips.device), window, r)
-        with torch.autocast("cuda", dtype=torch.bfloat16, enabled=autocast):
-            pred = model(b.kp, b.clouds, b.obj_mask, b.label, timestep=b.timestep)
-        w = float(b.score.sum())
-        tot += float(compute_loss(pred.float(), b.target, b.score, model.out_std, kind)) * w
-        n += w
-    model.train()
-    return tot / max(n, 1.0)
-
-
-def save_checkpoint(path: Path, model, opt, sched, epoch, step, history, best=None) -> None:
-    """Atomic: a kill mid-write leaves the previous checkpoint intact."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save({"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
-                "epoch": epoch, "step": step, "history": history, "best": best}, tmp)
-    os.replace(tmp, path)
-
-
-def _hydra_main():
-    import hydra
-
-    from trackrl.stage import CONF_DIR, user_errors
-
-    @hydra.main(config_path=str(CONF_DIR), config_name="predictor_train", version_base="1.3")
-    def main(cfg):
-        with preempt.stop_on_signals(), user_errors():
-            from trackrl.predictor.artifact import predictor_artifact
-            predictor_artifact(cfg, tb_dir=_hydra_run_dir())
-
-    main()
-
-
-def _hydra_run_dir() -> Path | None:
-    try:
-        from hydra.core.hydra_config import HydraConfig
-        return Path(HydraConfig.get().runtime.output_dir) / "tensorboard"
-    except Exception:
-        return None
+@hydra.main(config_path=str(CONF_DIR), config_name="predictor_train", version_base="1.3")
+def main(cfg) -> None:
+    with preempt.stop_on_signals(), user_errors():
+        predictor_artifact(cfg, tb_dir=Path(HydraConfig.get().runtime.output_dir) / "tensorboard")
 
 
 if __name__ == "__main__":
-    _hydra_main()
+    main()

@@ -1,0 +1,69 @@
+"""Stage 2 as a cached job: ``predictor_artifact(cfg)`` finds ``predictor.mcap`` in the cache or
+trains Π_h on the stage-1 artifact (taken from its cache or built first) and writes it.
+
+The artifact's contents are :mod:`trackrl.predictor.artifact`; the training loop is
+:mod:`trackrl.predictor.fit`, the validation metrics :mod:`trackrl.predictor.evaluate`. Next to the
+file: ``predictor_eval.png`` (error bars and drift curves) and ``checkpoint.pt`` (the loop's resumable
+checkpoint).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from data_pipeline import human_motion_artifact
+from trackrl.artifacts import Artifact, artifacts_dir, cached
+from trackrl.devices import resolve_device
+from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, stage_key, write_predictor
+from trackrl.predictor.data import load_motion, open_motion
+from trackrl.stage import setup_torch, to_dict
+
+PLOT_NAME = "predictor_eval.png"
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_dir: Path | None = None,
+                       log=print) -> Artifact:
+    """The stage-2 artifact for ``cfg`` (a ``predictor_train`` config): stage 1 is taken from its
+    cache or built (``data_pipeline.human_motion_artifact``) unless ``motion`` is given, then
+    stage 2 from its cache or trained now (``cfg.force`` retrains; ``cfg.resume`` continues from
+    the key's checkpoint)."""
+    if motion is None:
+        motion = human_motion_artifact(cfg)
+    motion = open_motion(motion)
+    pcfg = to_dict(cfg["predictor"])
+    key = stage_key(pcfg, motion.digest)
+    device = torch.device(resolve_device(cfg["device"]))
+    setup_torch(str(device))
+    force = bool(cfg["force"])
+
+    def make(path: Path) -> None:
+        data = load_motion(motion)
+        # force retrains from scratch; otherwise an interrupted run's checkpoint is continued
+        train_and_write(pcfg, data, path, key=key, motion_digest=motion.digest, device=device,
+                        resume=bool(cfg["resume"]) and not force, tb_dir=tb_dir,
+                        progress=bool(cfg["progress"]), log=log)
+
+    return cached(STAGE, key, artifacts_dir(cfg), make, schema_version=SCHEMA_VERSION, force=force, log=log)
+
+
+def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: str,
+                    device: torch.device, resume: bool, tb_dir: Path | None, progress: bool, log=print):
+    from trackrl.predictor.evaluate import evaluate, format_table, plot, viz_sequences
+    from trackrl.predictor.fit import train_predictor
+
+    path = Path(path)
+    model, history, timing = train_predictor(pcfg, data, path.parent / CHECKPOINT_NAME, device=device,
+                                             resume=resume, tb_dir=tb_dir, progress=progress, log=log)
+    data_dev = data.to(device)
+    metrics = evaluate(model, data_dev, pcfg["eval"], timing["window"])
+    table = format_table(metrics)
+    log(table)
+    viz = viz_sequences(model, data_dev, int(pcfg["eval"].get("viz_sequences", 3)))
+    write_predictor(path, pcfg, model, fps=data.fps, key=key, motion_digest=motion_digest, metrics=metrics,
+                    timing=timing, table=table, history=history, viz=viz)
+    plot(metrics, path.parent / PLOT_NAME, title=f"Π_h ({pcfg['model']['layers']} layers, "
+                                                  f"hidden {pcfg['model']['hidden']})")
+    log(f"[predictor] eval plot -> {path.parent / PLOT_NAME}")
