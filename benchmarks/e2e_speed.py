@@ -270,7 +270,7 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
         "sync_sites": debug,
     }
     if graph_check and b.tracking is not None and b.tracking.inc.cuda_graph:
-        result["graph_check"] = check_pi_h_graph(b.reward["terms"]["track"]["params"]["artifact"], b.env.num_envs,
+        result["graph_check"] = check_pi_h_graph(str(b.predictor.path), b.env.num_envs,
                                                  int(b.env.object_clouds.shape[1]), device)
     close = getattr(b.env, "close", None)
     if callable(close):

@@ -51,7 +51,7 @@ def needs_predictor(reward: str, overrides: list[str]) -> bool:
     from trackrl.stage import compose, to_dict
 
     r = to_dict(compose("run", [f"reward={reward}", *overrides]))["reward"]
-    return bool(tracking_terms(r.get("terms") or {}) or tracking_terms(r.get("task_terms") or {}))
+    return bool(tracking_terms(r))
 
 
 def curves_of(run_dir: Path) -> list[dict]:

@@ -69,7 +69,9 @@ def _warp_device(device: str) -> str:
 
 
 class TrackEnv(VecEnv):
-    def __init__(self, cfg):
+    def __init__(self, cfg, term_args: dict | None = None):
+        """``cfg``: the composed env config; ``term_args``: reward terms' arguments from code
+        (:class:`envs.rewards.RewardManager`)."""
         self.cfg = to_dict(cfg)
         c = self.cfg
         for key in ("task", "robot", "sim", "reward"):
@@ -114,7 +116,7 @@ class TrackEnv(VecEnv):
         self._log = {f"Episode/{k}": torch.tensor(0.0, device=self.device) for k in
                      ("success", "fail_off_table", "fail_timeout", "length")}
         self.reset_all()
-        self.rewards = RewardManager(self, c["reward"])
+        self.rewards = RewardManager(self, c["reward"], term_args)
         self._log.update({f"Episode_Reward/{n}": torch.tensor(0.0, device=self.device)
                           for n in self.rewards.names})
 

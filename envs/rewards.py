@@ -153,8 +153,12 @@ def resolve(func: str, where: str):
 
 
 class RewardManager:
-    def __init__(self, env, cfg: dict):
+    """``term_args``: {func: {name: value}} — constructor arguments that a term takes from the code
+    that builds the env rather than from the config (the PPO stage's loaded Π_h for its tracking term)."""
+
+    def __init__(self, env, cfg: dict, term_args: dict | None = None):
         cfg = dict(cfg or {})
+        term_args = term_args or {}
         terms = {**dict(cfg.get("task_terms") or {}), **dict(cfg.get("terms") or {})}
         if not terms:
             raise ConfigError("reward: no terms (reward.terms / reward.task_terms are empty)")
@@ -165,7 +169,7 @@ class RewardManager:
             if not isinstance(spec, dict) or "func" not in spec or "weight" not in spec:
                 raise ConfigError(f"{where}: expected {{func: 'module:attr', weight: float, params: {{}}}}")
             fn = resolve(spec["func"], where)
-            params = dict(spec.get("params") or {})
+            params = {**(spec.get("params") or {}), **term_args.get(spec["func"], {})}
             try:
                 term = fn(env, **params) if isinstance(fn, type) else fn
                 if not isinstance(fn, type):

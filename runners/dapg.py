@@ -1,6 +1,6 @@
 """Retargeting + demonstration-guided RL (DAPG; the paper's "Retargeting, followed by demo-guided RL").
 
-Demos: the human sequences retargeted to the robot (:mod:`trackrl.retarget`, ``retargeted.mcap``),
+Demos: the human sequences retargeted to the robot (:mod:`runners.retarget`, ``retargeted.mcap``),
 turned into the env's own (observation, action) pairs by :func:`demo_dataset` — the observation
 groups are computed by the env's functions (:func:`envs.observations.policy_obs` /
 :func:`~envs.observations.cloud_obs`) on the retargeted state, so the layouts cannot drift:
@@ -173,7 +173,7 @@ class DAPGPPO(CappedLrPPO):
     # ------------------------------------------------------------ demos
     def attach_demos(self, env) -> None:
         from trackrl.artifacts import Artifact
-        from trackrl.retarget import DEMOS, SCHEMA_VERSION, STAGE, retargeted_artifact
+        from runners.retarget import DEMOS, SCHEMA_VERSION, STAGE, retargeted_artifact
 
         c = self.demo_cfg
         if c.get("artifact"):

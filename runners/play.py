@@ -89,10 +89,9 @@ def _predictor_from_run(run_dir: Path, reward: dict) -> None:
     path = summary.get("predictor_artifact")
     if not path or not Path(path).exists():
         return
-    for group in ("terms", "task_terms"):
-        for name in tracking_terms(reward.get(group) or {}):
-            term = reward[group][name]
-            term["params"] = {**(term.get("params") or {}), "artifact": path}
+    for group, name in tracking_terms(reward):
+        term = reward[group][name]
+        term["params"] = {**(term.get("params") or {}), "artifact": path}
 
 
 def _viewer(env, world: int):
@@ -125,7 +124,8 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     from runners.rollout import rollout
     from runners.run_artifact import write_rollout
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
-    from runners.train import _predictor_upstream, build_env, env_reward_cfg, find_tracking_term
+    from runners.train import build_env, env_reward_cfg, find_tracking_term, predictor_of, tracking_args
+    from trackrl.predictor import load_predictor
     from trackrl.devices import resolve_device
     from trackrl.artifacts import ArtifactWriter, file_digest
 
@@ -152,8 +152,11 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     torch.manual_seed(int(p["seed"]))
     reward = env_reward_cfg(c["reward"])
     _predictor_from_run(run_dir, reward)
-    upstream = _predictor_upstream({**c, "device": device, "force": False}, reward)
-    env = build_env({**c, "num_envs": int(p["num_envs"]), "seed": int(p["seed"])}, reward, device)
+    predictor = predictor_of({**c, "device": device, "force": False}, reward)
+    upstream = {} if predictor is None else {"predictor": predictor.digest}
+    pi_h = None if predictor is None else load_predictor(predictor, device)
+    env = build_env({**c, "num_envs": int(p["num_envs"]), "seed": int(p["seed"])}, reward, device,
+                    tracking_args(c, predictor, pi_h))
     tracking = find_tracking_term(env)
     ienv = InstrumentedEnv(env, tracking)
     viewer, on_step = _viewer(env, world) if p["viewer"] else (None, None)

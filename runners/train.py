@@ -3,8 +3,8 @@
 Order of work:
 
 1. If the reward has the tracking term, find (or build: stages 1-2) the predictor artifact from the
-   ``source``/``preprocess``/``predictor`` groups (the same cache keys as stages 1-2) and hand its path
-   to the term's params; its digest becomes the run's upstream.
+   ``source``/``preprocess``/``predictor`` groups (the same cache keys as stages 1-2), load Π_h from it
+   once and hand it to the term (:func:`tracking_args`); its digest becomes the run's upstream.
 2. Build the env (``envs.env``) on ``device``; wrap it in :class:`~runners.runner.InstrumentedEnv`.
 3. Build :class:`~runners.runner.TrackrlRunner` (rsl-rl OnPolicyRunner + PPO with the per-robot lr
    cap) with TensorBoard logs and ``model_<it>.pt`` checkpoints in the run folder; ``resume``
@@ -44,8 +44,11 @@ from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, train_cfg_from
 from runners.tracking import TRACK_FUNC, TrackingReward
 from trackrl import preempt
-from trackrl.errors import ConfigError, TrackrlError
+from trackrl.artifacts import Artifact
 from trackrl.devices import resolve_device
+from trackrl.errors import ConfigError, TrackrlError
+from trackrl.predictor import SCHEMA_VERSION as PREDICTOR_SCHEMA_VERSION, STAGE as PREDICTOR_STAGE
+from trackrl.predictor import load_predictor, predictor_artifact
 from trackrl.stage import setup_torch, to_dict
 
 
@@ -64,8 +67,10 @@ class RunResult:
 ENV_KEYS = ("task", "robot", "sim", "num_envs", "device", "seed", "episode_length")
 
 
-def tracking_terms(reward_terms: dict) -> list[str]:
-    return [name for name, term in reward_terms.items() if isinstance(term, dict) and term.get("func") == TRACK_FUNC]
+def tracking_terms(reward: dict) -> list[tuple[str, str]]:
+    """(group, name) of every tracking term of a reward preset (``task_terms`` and ``terms``)."""
+    return [(group, name) for group in ("terms", "task_terms") for name, term in (reward.get(group) or {}).items()
+            if isinstance(term, dict) and term.get("func") == TRACK_FUNC]
 
 
 def env_reward_cfg(reward: dict) -> dict:
@@ -78,13 +83,14 @@ def env_reward_cfg(reward: dict) -> dict:
     return reward
 
 
-def build_env(c: dict, reward: dict, device: str):
-    """TrackEnv (envs/env.py) from the run config's env keys and the prepared reward preset."""
+def build_env(c: dict, reward: dict, device: str, term_args: dict | None = None):
+    """TrackEnv (envs/env.py) from the run config's env keys, the prepared reward preset and the
+    reward terms' constructor arguments from outside the config (:func:`tracking_args`)."""
     from envs.env import TrackEnv
 
     env_cfg = {k: copy.deepcopy(c[k]) for k in ENV_KEYS if k in c}
     env_cfg["device"], env_cfg["reward"] = device, reward
-    return TrackEnv(env_cfg)
+    return TrackEnv(env_cfg, term_args=term_args)
 
 
 def find_tracking_term(env) -> TrackingReward | None:
@@ -95,42 +101,31 @@ def find_tracking_term(env) -> TrackingReward | None:
     return None
 
 
-def _predictor_upstream(c: dict, reward: dict) -> dict:
-    """Find/build the stage-2 artifact and give its path to every tracking term; its digest."""
-    found = [(group, name) for group in ("terms", "task_terms")
-             for name in tracking_terms(reward.get(group) or {})]
+def predictor_of(c: dict, reward: dict) -> Artifact | None:
+    """The stage-2 artifact of the reward's tracking terms (None without one): the file a term's
+    ``params.artifact`` names, else the cache's for the run's source/preprocess/predictor groups
+    (trained now, with stage 1 if that is missing too)."""
+    found = tracking_terms(reward)
     if not found:
-        return {}
-    from trackrl.artifacts import Artifact
-    from trackrl.predictor import STAGE, SCHEMA_VERSION, predictor_artifact
-
+        return None
     given = {(reward[g][n].get("params") or {}).get("artifact") for g, n in found} - {None, ""}
     if len(given) > 1:
         raise ConfigError(f"reward: tracking terms name different predictor artifacts {sorted(given)}")
     if given:  # an explicit artifact path wins over the cache lookup
-        art = Artifact(Path(given.pop()), stage=STAGE, schema_version=SCHEMA_VERSION)
-    else:
-        # Only the keys stages 1-2 read: `resume`/`force` of the run mean other things there.
-        stage2 = {k: c[k] for k in ("source", "preprocess", "predictor", "artifacts_dir", "device") if k in c}
-        stage2.update(force=bool(c.get("force", False)), resume=True, progress=bool(c.get("progress", False)))
-        art = predictor_artifact(stage2)
+        return Artifact(Path(given.pop()), stage=PREDICTOR_STAGE, schema_version=PREDICTOR_SCHEMA_VERSION)
+    # the run's `resume` is about its own checkpoints; stage 2 always continues its own
+    return predictor_artifact({**c, "resume": True})
+
+
+def tracking_args(c: dict, artifact: Artifact | None, pi_h) -> dict:
+    """The tracking term's constructor arguments from outside the reward preset: Π_h, loaded once,
+    and the run's ``profile`` and ``speed`` switches ({} without a tracking term)."""
+    if pi_h is None:
+        return {}
     speed = c["speed"]
-    for group, name in found:
-        params = reward[group][name].get("params") or {}
-        params["artifact"] = str(art.path)
-        params["profile"] = bool(c.get("profile", False))
-        params.update(cuda_graph=bool(speed["pi_h_graph"]), prefetch=bool(speed["pi_h_prefetch"]),
-                      check_labels=bool(speed["per_step_checks"]))
-        reward[group][name]["params"] = params
-    return {"predictor": art.digest}
-
-
-def tracking_artifact(reward: dict) -> str | None:
-    """The predictor artifact path the tracking term was given (None without one)."""
-    for group in ("terms", "task_terms"):
-        for name in tracking_terms(reward.get(group) or {}):
-            return (reward[group][name].get("params") or {}).get("artifact")
-    return None
+    return {TRACK_FUNC: {"predictor": pi_h, "artifact": str(artifact.path), "profile": bool(c["profile"]),
+                         "cuda_graph": bool(speed["pi_h_graph"]), "prefetch": bool(speed["pi_h_prefetch"]),
+                         "check_labels": bool(speed["per_step_checks"])}}
 
 
 def evaluate(runner: TrackrlRunner, env: InstrumentedEnv, tracking: TrackingReward | None, steps: int,
@@ -168,8 +163,9 @@ class Stage3:
     tracking: TrackingReward | None
     runner: TrackrlRunner
     agent: dict                      # the agent group, with a baseline preset's algorithm merged in
-    reward: dict                     # the env's reward preset (λ folded in, predictor artifact filled in)
+    reward: dict                     # the env's reward preset (λ folded in)
     upstream: dict
+    predictor: Artifact | None       # the stage-2 artifact of the tracking term
 
 
 def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
@@ -178,12 +174,16 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
     # ranks != 0 enter after rank 0 found/built stages 1-2 and its env: they only read the cache
     c_dev = {**c, "device": device, **({} if rank.is_writer else {"force": False})}
     with writer_first(rank, "upstream"):
-        upstream = _predictor_upstream(c_dev, reward)
+        predictor = predictor_of(c_dev, reward)
+        upstream = {} if predictor is None else {"predictor": predictor.digest}
         # seeded after stages 1-2 (which draw random numbers only when they must train); per rank
         seed = rank_seed(int(c.get("seed", 0)), rank)
         torch.manual_seed(seed)
         np.random.seed(seed)
-        env = build_env({**c, "seed": seed}, reward, device)
+        # Π_h is built once, here, after the seed (its module's initial weights draw from torch's
+        # generator before the artifact's replace them), and handed to the tracking term
+        pi_h = None if predictor is None else load_predictor(predictor, device)
+        env = build_env({**c, "seed": seed}, reward, device, tracking_args(c, predictor, pi_h))
     tracking = find_tracking_term(env)
     if upstream and tracking is None:
         raise TrackrlError("reward has a tracking term but the env's reward manager holds no TrackingReward")
@@ -203,7 +203,7 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
     runner.logger.defer_episodes = not per_step
     upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
     runner.logger.sources.append(ienv.perf)
-    return Stage3(env, ienv, tracking, runner, agent, reward, upstream)
+    return Stage3(env, ienv, tracking, runner, agent, reward, upstream, predictor)
 
 
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
@@ -285,7 +285,7 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                "world_size": rank.world_size,
                "wall_s": time.time() - started, "run_dir": str(run_dir), "onnx": onnx_path.name,
                "resumed_from": resumed_from, "stopped_early": stopped, "device": device,
-               "predictor_artifact": tracking_artifact(reward),
+               "predictor_artifact": None if b.predictor is None else str(b.predictor.path),
                "videos": [str(p.relative_to(run_dir)) for p in (video.written if video else [])],
                "policy": metadata}
     config = c

@@ -130,7 +130,7 @@ def test_empty_demo_set_is_a_data_error(env_and_runner):
 
 
 def test_demos_of_another_robot_are_refused(env_and_runner, human_motion_overrides):
-    from trackrl.retarget import retargeted_artifact
+    from runners.retarget import retargeted_artifact
 
     _, env, runner = env_and_runner
     other = retargeted_artifact(compose("retarget", human_motion_overrides + ["robot=xhand", "ik.iterations=50"]))

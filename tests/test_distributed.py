@@ -191,9 +191,9 @@ def test_rank1_writes_nothing_resumes_rank0s_checkpoint_and_seeds_its_own_worlds
     seen = []
     real_build = train_mod.build_env
 
-    def build_env(c, reward, device):
+    def build_env(c, reward, device, term_args=None):
         seen.append((c["seed"], torch.initial_seed(), int(np.random.get_state()[1][0])))
-        return real_build(c, reward, device)
+        return real_build(c, reward, device, term_args)
     monkeypatch.setattr(train_mod, "build_env", build_env)
 
     r0 = train_mod.train(compose("run", TINY + ["seed=3", "agent.max_iterations=1"]), run_dir=tmp_path,

@@ -1,4 +1,4 @@
-"""Retargeting stage (trackrl/retarget.py): fingertip error per robot on the synthetic human motion,
+"""Retargeting stage (runners/retarget.py): fingertip error per robot on the synthetic human motion,
 joint limits, SVH couplings, caching, bad input.
 
 Bound: mean fingertip error < 25 mm with 400 Adam steps (the default 1000 reach 6.6 / 11.4 / 13.5 mm
@@ -12,7 +12,7 @@ import pytest
 
 from trackrl.artifacts import file_digest
 from trackrl.errors import DataError
-from trackrl.retarget import DEMOS, JointMap, joint_limits, retarget_motion, retargeted_artifact, summary
+from runners.retarget import DEMOS, JointMap, joint_limits, retarget_motion, retargeted_artifact, summary
 from trackrl.stage import compose, to_dict
 
 IK_FAST = ["ik.iterations=400"]

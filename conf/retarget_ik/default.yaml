@@ -1,4 +1,4 @@
-# Gradient IK of the retargeting stage (trackrl/retarget.py): human fingertips (+ wrist -> palm)
+# Gradient IK of the retargeting stage (runners/retarget.py): human fingertips (+ wrist -> palm)
 # -> robot joints within limits. Shared by `python -m trackrl.retarget` and reward=dapg.
 iterations: 1000         # Adam steps over all frames at once
 lr: 0.05                 # on the unconstrained joint parameters (q = lo + (hi - lo) sigmoid(z))

@@ -1,7 +1,7 @@
 # reward=dapg: the paper's "Retargeting, followed by demonstration-guided RL" baseline (runners/dapg.py).
 #   r = r_task (the task yaml's sparse `task_terms`, as reward=task) + energy
 #   loss = PPO + λ0·λ1^k · E_demo[-log π(a_demo | s_demo)] at PPO iteration k (DAPG; docs/reference.md §3)
-# Demos: the human sequences retargeted to the robot (trackrl/retarget.py -> retargeted.mcap, found or
+# Demos: the human sequences retargeted to the robot (runners/retarget.py -> retargeted.mcap, found or
 # built from the same stage-1 groups; IK settings conf/retarget_ik/default.yaml, as `python -m
 # trackrl.retarget`), as (obs, action) pairs in the env's layouts. `algorithm` selects runners.dapg:DAPGPPO
 # (merged over agent.algorithm by runners/train.py).
