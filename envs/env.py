@@ -8,11 +8,13 @@ Stage boundary (what rsl-rl and the PPO stage use)::
     obs, rew, dones, extras = env.step(actions)   # actions [N, num_actions] in [-1, 1]
         rew [N] float, dones [N] bool (terminated | timed out | non-finite reset),
         extras["time_outs"] [N] bool (episode-length ends: bootstrapped by PPO),
-        extras["log"] {str: scalar tensor} (success rate, failure reasons, reward terms).
+        extras["log"] {str: scalar tensor} (success rate, the task's failure reasons, reward terms).
     attributes: num_envs, num_actions, max_episode_length, episode_length_buf [N] long, device, cfg,
         keypoints [N,5,3] (the robot's fingertips in the human layout thumb..little), keypoint_rewarded
         [5] bool, object_clouds [N,O,P,3], object_mask [N,O], goal_label [N] long, task (its state:
         envs/tasks/base.py), on_reset(fn(env_ids)) to register per-world reset callbacks.
+    An episode ends on the task's success, on one of its termination terms (its yaml's
+    ``terminations``, logged as ``Episode/fail_<name>``), on a time-out or a non-finite world.
 
 Observation groups: :mod:`envs.observations`. Rewards: :mod:`envs.rewards`.
 
@@ -41,8 +43,8 @@ from envs import observations, physics
 from envs.rewards import RewardManager
 from envs.robots import load_robot
 from envs.tasks import scene
-from envs.tasks.base import FAILURES
 from envs.tasks.registry import make_task
+from envs.terms import plain_terms
 from trackrl.devices import resolve_device
 from trackrl.errors import ConfigError
 from trackrl.stage import compose, to_dict
@@ -113,9 +115,12 @@ class TrackEnv(VecEnv):
         self.object_clouds = torch.zeros(self.num_envs, self.task.num_objects,
                                          self.task.cloud_local.shape[2], 3, device=self.device)
         self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
-        self._log = {f"Episode/{k}": torch.tensor(0.0, device=self.device) for k in
-                     ("success", "fail_off_table", "fail_timeout", "length")}
         self.reset_all()
+        # the task's own observation and termination terms (its yaml), checked on the reset state
+        self.task_obs = observations.bind_task_terms(self, c["task"]["observations"])
+        self.terminations = plain_terms(self, c["task"]["terminations"], "task.terminations")
+        self._log = {f"Episode/{k}": torch.tensor(0.0, device=self.device) for k in
+                     ["success"] + [f"fail_{name}" for name, _, _ in self.terminations] + ["fail_timeout", "length"]}
         self.rewards = RewardManager(self, c["reward"], term_args)
         self._log.update({f"Episode_Reward/{n}": torch.tensor(0.0, device=self.device)
                           for n in self.rewards.names})
@@ -319,7 +324,8 @@ class TrackEnv(VecEnv):
         self.task.update(self)
         rew = self.rewards.compute(~bad)
         time_out = self.episode_length_buf >= self.max_episode_length
-        terminated = self.task.success | (self.task.failure > 0) | bad
+        failed = self._failures()
+        terminated = self.task.success | failed.any(0) | bad
         dones = terminated | time_out
         ids = dones.nonzero(as_tuple=False).flatten()
         # Episode/* outcome keys only on steps where episodes ended: rsl-rl's logger averages each
@@ -327,7 +333,7 @@ class TrackEnv(VecEnv):
         log = {"Episode/nonfinite_resets": bad.sum().float(), **self._step_metrics()}
         ended = len(ids) > 0
         if ended:
-            self._episode_log(ids, bad, time_out & ~terminated)
+            self._episode_log(ids, failed, time_out & ~terminated)
         self._reset(ids)  # also fills the ended episodes' Episode_Reward/* sums into self._log
         if ended:
             log.update(self._log)
@@ -352,9 +358,16 @@ class TrackEnv(VecEnv):
         over |= (self._nacon[0] > self._con_world.shape[0]) & (counts >= self.nconmax)
         return ~finite | over
 
-    def _episode_log(self, ids, bad, time_out) -> None:
+    def _failures(self) -> torch.Tensor:
+        """[K, N] bool: which of the task's K termination terms hold in each world."""
+        if not self.terminations:
+            return torch.zeros(0, self.num_envs, dtype=torch.bool, device=self.device)
+        return torch.stack([fn(self, **params) for _, fn, params in self.terminations])
+
+    def _episode_log(self, ids, failed, time_out) -> None:
         t = self.task
         self._log["Episode/success"] = t.success[ids].float().mean()
-        self._log["Episode/fail_off_table"] = (t.failure[ids] == FAILURES.index("off_table")).float().mean()
+        for k, (name, _, _) in enumerate(self.terminations):
+            self._log[f"Episode/fail_{name}"] = failed[k, ids].float().mean()
         self._log["Episode/fail_timeout"] = time_out[ids].float().mean()
         self._log["Episode/length"] = self.episode_length_buf[ids].float().mean()

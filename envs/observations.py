@@ -9,7 +9,9 @@ rsl-rl concatenates each group into one flat [N, D] tensor, so there are three k
     palm pose: position (3, m, table frame) + quaternion (4, w x y z)
     fingertips: the 5 mapped keypoints (``env.keypoints``, human slot order, m, table frame)   15
     goal label one-hot (NUM_LABELS = 22: 0 none, 1..21 DexYCB ids)
-    Dp = 2 n_q + num_actions + 7 + 15 + 22.
+    then the task's own policy terms (its yaml's ``observations.policy``; lift_throw: the bin's
+    position, drawn anew each episode)
+    Dp = 2 n_q + num_actions + 7 + 15 + 22 + the task terms' widths.
     (Proprioception in the paper's sense: all of it follows from the joint state by forward
     kinematics; the palm and fingertip positions are given explicitly so that a small MLP can relate
     them to the object clouds, which are in the same frame.)
@@ -23,8 +25,14 @@ rsl-rl concatenates each group into one flat [N, D] tensor, so there are three k
     per object slot: position (3), quaternion (4), linear velocity (3), angular velocity (3)   13 O
     fingertip-to-target distances (5, human slot order; target = object COM / handle)          5
     goal position (3)                                                                          3
-    drawer opening and its velocity (2; zeros without a drawer)                                2
-    Dc = 13 O + 10.  (The PPO stage feeds the critic ``[policy, critic]`` and the cloud.)
+    then the task's own critic terms (``observations.critic``; cabinet: drawer opening and its
+    velocity, 2)
+    Dc = 13 O + 8 + the task terms' widths.  (The PPO stage feeds the critic ``[policy, critic]``
+    and the cloud.)
+
+A task term is ``f(env, **params) -> [N, D]`` named in the task yaml as
+``{func: "module:attr", params: {...}, unit: "..."}`` (``unit`` documents the policy layout that the
+ONNX metadata carries); :func:`bind_task_terms` checks each once when the env is built.
 """
 
 from __future__ import annotations
@@ -32,7 +40,11 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
+from envs.terms import plain_terms
+from trackrl.errors import ConfigError
 from trackrl.objects import NUM_LABELS
+
+GROUPS = ("policy", "critic")   # the groups a task adds terms to (the cloud group is the task's clouds)
 
 
 def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -42,6 +54,35 @@ def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v + w * t + torch.cross(u.expand_as(v), t, dim=-1)
 
 
+class TaskTerm:
+    """One observation term of the task: ``fn(env, **params)`` -> [N, width]."""
+
+    def __init__(self, name: str, fn, params: dict, width: int, unit: str):
+        self.name, self.fn, self.params, self.width, self.unit = name, fn, params, width, unit
+
+    def __call__(self, env) -> torch.Tensor:
+        return self.fn(env, **self.params).reshape(env.num_envs, -1)
+
+
+def bind_task_terms(env, cfg: dict) -> dict[str, list[TaskTerm]]:
+    """The task yaml's ``observations`` ({policy: {name: term}, critic: {...}}) -> {group: [TaskTerm]},
+    each called once on the env's current state (params checked, width measured)."""
+    if not isinstance(cfg, dict) or set(cfg) != set(GROUPS):
+        raise ConfigError(f"task.observations: expected the groups {list(GROUPS)} (each {{name: {{func, "
+                          f"params, unit}}}}), got {cfg!r}")
+    out = {}
+    for group in GROUPS:
+        specs = cfg[group] or {}
+        for name, spec in specs.items():
+            if not isinstance(spec, dict) or "unit" not in spec:
+                raise ConfigError(f"task.observations.{group}.{name}: expected {{func, params, unit}} (unit: "
+                                  f"what the values are, e.g. 'm, table frame')")
+        out[group] = [TaskTerm(name, fn, params, int(fn(env, **params).reshape(env.num_envs, -1).shape[1]),
+                               str(specs[name]["unit"]))
+                      for name, fn, params in plain_terms(env, specs, f"task.observations.{group}")]
+    return out
+
+
 def policy_layout(env) -> list[tuple[str, int, str]]:
     """The ``policy`` group's slices in order: (name, width, unit) — the one definition that
     :func:`policy_obs`, :func:`observation_sizes` and the ONNX metadata (runners/export.py) share."""
@@ -49,15 +90,16 @@ def policy_layout(env) -> list[tuple[str, int, str]]:
     return [("joint_pos", n_q, "rad"), ("joint_vel", n_q, "rad/s"), ("prev_action", n_a, "[-1, 1]"),
             ("palm_pos", 3, "m, table frame"), ("palm_quat", 4, "w x y z"),
             ("fingertips", 15, "m, table frame, thumb..little x xyz"),
-            ("goal_label_onehot", NUM_LABELS, "0 none, 1..21 DexYCB ids")]
+            ("goal_label_onehot", NUM_LABELS, "0 none, 1..21 DexYCB ids")] + \
+        [(t.name, t.width, t.unit) for t in env.task_obs["policy"]]
 
 
 def policy_obs(env) -> torch.Tensor:
     n = env.robot_qpos.shape[0]
-    parts = {"joint_pos": env.robot_qpos, "joint_vel": env.robot_qvel, "prev_action": env.prev_action,
-             "palm_pos": env.palm_pos, "palm_quat": env.palm_quat, "fingertips": env.keypoints.reshape(n, -1),
-             "goal_label_onehot": torch.nn.functional.one_hot(env.goal_label, NUM_LABELS).to(env.robot_qpos.dtype)}
-    return torch.cat([parts[name] for name, _, _ in policy_layout(env)], dim=-1)
+    parts = [env.robot_qpos, env.robot_qvel, env.prev_action, env.palm_pos, env.palm_quat,
+             env.keypoints.reshape(n, -1),
+             torch.nn.functional.one_hot(env.goal_label, NUM_LABELS).to(env.robot_qpos.dtype)]
+    return torch.cat(parts + [t(env) for t in env.task_obs["policy"]], dim=-1)
 
 
 def cloud_obs(env) -> torch.Tensor:
@@ -68,14 +110,14 @@ def cloud_obs(env) -> torch.Tensor:
 def critic_obs(env) -> torch.Tensor:
     t = env.task
     per_obj = torch.cat([t.object_pos, t.object_quat, t.object_linvel, t.object_angvel], dim=-1)
-    return torch.cat([per_obj.reshape(env.num_envs, -1), t.fingertip_dist, t.goal_pos,
-                      t.drawer_state], dim=-1)
+    return torch.cat([per_obj.reshape(env.num_envs, -1), t.fingertip_dist, t.goal_pos]
+                     + [term(env) for term in env.task_obs["critic"]], dim=-1)
 
 
 def observation_sizes(env) -> dict[str, int]:
     o, p = env.object_clouds.shape[1:3]
     return {"policy": sum(w for _, w, _ in policy_layout(env)), "cloud": o * p * 3,
-            "critic": 13 * o + 10}
+            "critic": 13 * o + 8 + sum(t.width for t in env.task_obs["critic"])}
 
 
 def compute_observations(env) -> TensorDict:

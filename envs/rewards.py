@@ -18,10 +18,9 @@ term's episode sum.
 
 from __future__ import annotations
 
-import importlib
-
 import torch
 
+from envs.terms import resolve
 from trackrl.errors import ConfigError
 
 
@@ -143,15 +142,6 @@ class OpeningProgress(_PerWorld):
 
 
 # ------------------------------------------------------------------ manager
-def resolve(func: str, where: str):
-    mod, _, attr = str(func).partition(":")
-    try:
-        return getattr(importlib.import_module(mod), attr)
-    except (ImportError, AttributeError, ValueError) as e:
-        raise ConfigError(f"{where}: cannot import reward term func '{func}' "
-                          f"(expected 'module:attr'): {e}") from None
-
-
 class RewardManager:
     """``term_args``: {func: {name: value}} — constructor arguments that a term takes from the code
     that builds the env rather than from the config (the PPO stage's loaded Π_h for its tracking term)."""

@@ -53,13 +53,28 @@ def run_config(run_dir: Path) -> dict:
 
     if (run_dir / "run.mcap").exists():
         try:
-            return Artifact(run_dir / "run.mcap", stage="run").meta.config
+            return with_task_terms(Artifact(run_dir / "run.mcap", stage="run").meta.config)
         except ArtifactError as e:
             if not (run_dir / ".hydra" / "config.yaml").exists():
                 raise ConfigError(f"run={run_dir}: {e}") from None
     if (run_dir / ".hydra" / "config.yaml").exists():
-        return to_dict(OmegaConf.load(run_dir / ".hydra" / "config.yaml"))
+        return with_task_terms(to_dict(OmegaConf.load(run_dir / ".hydra" / "config.yaml")))
     raise ConfigError(f"run={run_dir}: no run.mcap and no .hydra/config.yaml there: not a trackrl.run folder")
+
+
+TASK_KEYS = ("module", "observations", "terminations")
+
+
+def with_task_terms(c: dict) -> dict:
+    """A run config saved before task yamls named their module and terms gets them from the task's
+    current yaml (conf/task/<name>.yaml); a config that has them is returned as it is."""
+    task = c.get("task") or {}
+    if all(k in task for k in TASK_KEYS):
+        return c
+    from trackrl.stage import compose
+
+    current = to_dict(compose("env", [f"task={task.get('name')}"]))["task"]
+    return {**c, "task": {**{k: current[k] for k in TASK_KEYS}, **task}}
 
 
 def _checkpoint(run_dir: Path, given) -> Path:

@@ -208,3 +208,12 @@ def test_play_refuses_bad_input_before_building_anything(run, tmp_path):
         else:
             raise ConfigError("needs a display (skipped: this box has one)")
     assert json.loads(json.dumps(run.eval))["from_reset"]
+
+
+def test_a_run_config_from_before_task_terms_gets_them_from_the_task_yaml():
+    from runners.play import TASK_KEYS, with_task_terms
+
+    current = to_dict(compose("run", ["task=cabinet"]))
+    old = {**current, "task": {k: v for k, v in current["task"].items() if k not in TASK_KEYS}}
+    assert with_task_terms(old)["task"] == current["task"]
+    assert with_task_terms(current) is current

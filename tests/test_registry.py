@@ -7,7 +7,7 @@ no module behind it (or a module no yaml), and when a reward preset names a term
 import pytest
 
 from envs.robots.registry import known_robots
-from envs.rewards import resolve
+from envs.terms import resolve
 from envs.tasks.registry import known_tasks
 from trackrl.stage import CONF_DIR, compose, to_dict
 

@@ -28,6 +28,11 @@ def settle(env):
     env.task.update(env)
 
 
+def failures(env) -> dict:
+    """{name: bool [N]} of the task's termination terms (its yaml's ``terminations``)."""
+    return {name: held for (name, _, _), held in zip(env.terminations, env._failures())}
+
+
 def test_registry_lists_the_four_tasks():
     assert set(known_tasks()) >= {"grasp_lift", "grasp_lift_clutter", "lift_throw", "cabinet"}
 
@@ -45,8 +50,7 @@ def test_hold_at_goal_succeeds_off_table_fails(task):
         settle(env)
         assert bool(t.near_goal[0]) and bool(t.lifted[0])
         assert bool(t.success[0]) == (i == t.hold_steps - 1)
-        assert t.failure[1] == 1 and not t.success[1]
-    assert t.failure[0] == 0
+        assert failures(env)["off_table"].tolist() == [False, True] and not t.success[1]
 
 
 def test_distractor_lift_does_not_count():
@@ -69,6 +73,25 @@ def test_throw_success_when_resting_in_bin():
     for _ in range(t.hold_steps):
         settle(env)
     assert bool(t.success[0]) and not bool(t.success[1])
+    env.qpos[0, a] += 2.0                    # far off the table, not in the bin: a failure
+    settle(env)
+    assert failures(env)["off_table"].tolist() == [True, False]
+
+
+def test_throw_policy_sees_the_bin_and_only_the_cabinet_critic_sees_a_drawer():
+    from envs.observations import observation_sizes, policy_layout
+
+    env = get_env("lift_throw")
+    env.reset_all()
+    assert policy_layout(env)[-1] == ("bin_pos", 3, "m, table frame: the bin's centre")
+    assert torch.equal(env.get_observations()["policy"][:, -3:], env.task.bin_pos)
+    assert env.task.bin_pos[0, :2].tolist() != env.task.bin_pos[1, :2].tolist()   # drawn per world
+    assert observation_sizes(env)["critic"] == 13 + 8 and not hasattr(env.task, "drawer_state")
+    cabinet = get_env("cabinet")
+    cabinet.reset_all()
+    critic = cabinet.get_observations()["critic"]
+    assert critic.shape[1] == observation_sizes(cabinet)["critic"] == 13 + 8 + 2
+    assert torch.equal(critic[:, -2:], cabinet.task.drawer_state) and cabinet.terminations == []
 
 
 def test_cabinet_open_beyond_limit_for_ten_steps():
@@ -85,7 +108,9 @@ def test_cabinet_open_beyond_limit_for_ten_steps():
 
 
 @pytest.mark.parametrize("override,match", [
-    ("task.name=nope", "known tasks: .*grasp_lift"),
+    ("task.module=envs.tasks.nope", "does not import.*built-in tasks: .*grasp_lift"),
+    ("+task.observations.policy.x={func: 'envs.tasks.lift_throw:bin_position'}", "unit"),
+    ("task.terminations.off_table.func=envs.tasks.base:no_such_term", "cannot import term func"),
     ("task.objects=[999_rubber_duck]", "valid objects: 002_master_chef_can"),
     ("task.objects=[]", "empty"),
     ("num_envs=0", "at least one world"),

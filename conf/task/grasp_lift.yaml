@@ -1,5 +1,6 @@
 # Grasp and Lift (envs/tasks/grasp_lift.py). Frame: table top z = 0, robot base at x = -0.45.
 name: grasp_lift
+module: envs.tasks.grasp_lift   # the task's code: make_task(cfg) (envs/tasks/registry.py)
 objects: [005_tomato_soup_can, 061_foam_brick, 009_gelatin_box, 010_potted_meat_can, 008_pudding_box, 007_tuna_fish_can]
 collision: hull          # hull (convex hull of the YCB mesh) | box (its oriented bounding box)
 hull_max_vertices: 64
@@ -13,6 +14,11 @@ goal_height: 0.45        # m, COM height of the goal (released code)
 success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
 lift_height: 0.10        # m above the resting COM height: "lifted"
 hold_seconds: 2.5        # released code 50 steps = 2.5 s (paper: 5 s)
+observations:     # the task's own terms, appended to the env's groups (envs/observations.py)
+  policy: {}
+  critic: {}
+terminations:     # failures that end an episode, each logged as Episode/fail_<name>
+  off_table: {func: "envs.tasks.base:off_table"}
 randomize:
   arm_noise: 0.05        # rad, uniform on the arm's initial joints
   friction_scale: [0.8, 1.2]

@@ -1,5 +1,6 @@
 # Lift and Throw (envs/tasks/lift_throw.py): drop the object into the bin. Frame: table top z = 0, robot base at x = -0.45.
 name: lift_throw
+module: envs.tasks.lift_throw   # the task's code: make_task(cfg) (envs/tasks/registry.py)
 objects: [005_tomato_soup_can, 061_foam_brick, 009_gelatin_box, 010_potted_meat_can, 008_pudding_box, 007_tuna_fish_can]
 collision: hull          # hull (convex hull of the YCB mesh) | box (its oriented bounding box)
 hull_max_vertices: 64
@@ -18,6 +19,12 @@ bin_low: [-0.02, 0.24]    # bin centre range (x, y) on the table
 bin_high: [0.08, 0.32]
 goal_above: 0.10         # reward goal: bin + (bin_height + goal_above) z
 rest_speed: 0.1
+observations:     # the task's own terms, appended to the env's groups (envs/observations.py)
+  policy:
+    bin_pos: {func: "envs.tasks.lift_throw:bin_position", unit: "m, table frame: the bin's centre"}
+  critic: {}
+terminations:     # failures that end an episode, each logged as Episode/fail_<name>
+  off_table: {func: "envs.tasks.lift_throw:off_table_outside_bin"}
 randomize:
   arm_noise: 0.05        # rad, uniform on the arm's initial joints
   friction_scale: [0.8, 1.2]

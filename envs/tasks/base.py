@@ -1,21 +1,24 @@
 """What a task is to :class:`envs.env.TrackEnv`, and the shared logic of the table-object tasks.
 
-A task module (``envs/tasks/<name>.py`` + ``conf/task/<name>.yaml``) defines ``make_task(cfg)``
-returning a :class:`Task`. The env calls, in order:
+A task is one module defining ``make_task(cfg)`` -> :class:`Task` (the yaml's ``module``: the
+built-in ones are ``envs/tasks/<name>.py``) plus one yaml ``conf/task/<name>.yaml``, which also names
+the task's own observation terms (``observations.policy`` / ``observations.critic``, appended to the
+env's shared groups: :mod:`envs.observations`) and termination terms (``terminations``: failures
+that end an episode, each ``f(env) -> bool [N]``, logged as ``Episode/fail_<name>``). The env calls,
+in order:
 
 ``build(scene)`` add the task's bodies to the scene spec (the robot is attached already);
 ``bind(env)`` after compiling: look up ids, allocate [N, ...] state tensors on ``env.device``;
 ``reset(env, ids)`` sample the new episode of worlds ``ids`` (object choice, poses, bin ...) by
     writing into the env's qpos / mocap / per-world model views — only those rows;
-``update(env)`` after each control step: derived state (``object_pos`` ... ``near_goal``) and the
-    per-world episode outcome: ``success`` (bool [N]) and ``failure`` (int [N], 0 = none, else an
-    index into ``FAILURES``; time-outs are the env's).
+``update(env)`` after each control step: derived state (``object_pos`` ... ``near_goal``) and
+    ``success`` (bool [N]); failures are the yaml's termination terms, time-outs are the env's.
 
 State every task exposes for observations, rewards and logging (shapes with O object slots):
 ``object_pos/quat/linvel/angvel`` [N, O, 3/4/3/3] (slot 0 = target; positions are COMs),
 ``target_pos`` [N, 3], ``target_init_pos`` [N, 3], ``goal_pos`` [N, 3], ``goal_dist`` [N],
-``lifted`` [N] bool, ``near_goal`` [N] bool, ``fingertip_dist`` [N, 5], ``drawer_state`` [N, 2],
-``drawer_opening`` [N], ``hold`` [N] (consecutive near-goal steps), ``cloud_local`` [N, O, P, 3],
+``lifted`` [N] bool, ``near_goal`` [N] bool, ``fingertip_dist`` [N, 5], ``hold`` [N] (consecutive
+near-goal steps), ``cloud_local`` [N, O, P, 3],
 ``cloud_order`` [N, O] (the slot shown at each position of the policy's ``cloud`` group: a random
 permutation per episode when O > 1, so the policy must find the target by its label and shape).
 """
@@ -30,9 +33,6 @@ import torch
 
 from envs.observations import quat_rotate
 from envs.tasks import scene
-
-FAILURES = ("none", "off_table", "nonfinite", "timeout")
-
 
 @functools.lru_cache(maxsize=64)
 def _bounds(low: tuple, high: tuple, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
@@ -62,12 +62,10 @@ class Task:
         self.object_pos, self.object_quat = z(o, 3), z(o, 4)
         self.object_linvel, self.object_angvel = z(o, 3), z(o, 3)
         self.target_pos, self.target_init_pos, self.goal_pos = z(3), z(3), z(3)
-        self.goal_dist, self.drawer_opening = z(), z()
-        self.drawer_state, self.fingertip_dist = z(2), z(5)
+        self.goal_dist, self.fingertip_dist = z(), z(5)
         self.lifted = torch.zeros(n, dtype=torch.bool, device=dev)
         self.near_goal = torch.zeros_like(self.lifted)
         self.success = torch.zeros_like(self.lifted)
-        self.failure = torch.zeros(n, dtype=torch.long, device=dev)
         self.hold = torch.zeros(n, dtype=torch.long, device=dev)
         self.cloud_order = torch.arange(o, device=dev).repeat(n, 1)
         self.hold_steps = max(1, int(round(float(self.cfg.get("hold_seconds", 0.0)) / env.control_dt)))
@@ -192,4 +190,8 @@ class ObjectTask(Task):
     def update(self, env) -> None:
         self.update_state(env)
         super().update(env)
-        self.failure = torch.where(self.off_table() & ~self.success, 1, 0)
+
+
+def off_table(env) -> torch.Tensor:
+    """Termination term: an object left the table (``table_half``, or fell below it) before success."""
+    return env.task.off_table() & ~env.task.success

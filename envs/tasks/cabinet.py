@@ -44,7 +44,8 @@ class Cabinet(Task):
         pts = torch.as_tensor(self.points, device=env.device)
         self.cloud_local = pts[None, None].expand(env.num_envs, 1, -1, -1).contiguous()
         self.success_opening = float(self.cfg.get("success_opening", 0.32))
-        self.base_pos = None
+        self.drawer_opening = torch.zeros(env.num_envs, device=env.device)
+        self.drawer_state = torch.zeros(env.num_envs, 2, device=env.device)   # opening (m), its velocity (m/s)
 
     def reset(self, env, ids) -> None:
         super().reset(env, ids)
@@ -77,7 +78,11 @@ class Cabinet(Task):
     def update(self, env) -> None:
         self.update_state(env)
         super().update(env)
-        self.failure = torch.zeros_like(self.failure)
+
+
+def drawer_state(env) -> torch.Tensor:
+    """Critic observation term: the drawer's opening (m) and its velocity (m/s), [N, 2]."""
+    return env.task.drawer_state
 
 
 def make_task(cfg: dict) -> Cabinet:

@@ -6,6 +6,8 @@ its table frame; here on the table's +y side, inside the arm's reach from its ba
 Goal for the reward: bin centre + (0, 0, ``bin_height`` + ``goal_above``) (code: bin + 0.10 z).
 Success: the object's COM inside the bin's inner box, below its rim and slower than ``rest_speed``
 for ``hold_seconds`` (it rests inside). Failure: it leaves the table outside the bin; time-out.
+The bin moves from episode to episode, so the policy observes its position (``bin_pos``: this
+module's :func:`bin_position`, named in the yaml's ``observations.policy``).
 """
 
 from __future__ import annotations
@@ -51,9 +53,17 @@ class LiftThrow(ObjectTask):
         super().update_state(env)
         self.near_goal = self.in_bin()
 
-    def update(self, env) -> None:
-        super().update(env)
-        self.failure = torch.where(self.off_table() & ~self.in_bin() & ~self.success, 1, 0)
+
+
+def off_table_outside_bin(env) -> torch.Tensor:
+    """Termination term: the object left the table outside the bin (the bin stands on the table's edge)."""
+    t = env.task
+    return t.off_table() & ~t.in_bin() & ~t.success
+
+
+def bin_position(env) -> torch.Tensor:
+    """Policy observation term: the bin's centre [N, 3] (table frame, m), drawn anew each episode."""
+    return env.task.bin_pos
 
 
 def make_task(cfg: dict) -> LiftThrow:

@@ -1,7 +1,8 @@
-"""Task registry: every module in ``envs/tasks`` that defines ``make_task(cfg)`` is a task.
+"""Task registry: a task yaml's ``module`` names the module whose ``make_task(cfg)`` builds it.
 
-Its name is the module name and its config ``conf/task/<name>.yaml``; adding a task is one module
-plus one yaml (``tests/test_tasks.py`` sweeps :func:`known_tasks`).
+The built-in tasks are the modules in ``envs/tasks`` that define ``make_task``, each with its config
+``conf/task/<name>.yaml`` (``tests/test_tasks.py`` sweeps :func:`known_tasks`); a task elsewhere (a
+test's own, a user's package) is one module plus one yaml on Hydra's search path, shared files untouched.
 """
 
 from __future__ import annotations
@@ -24,9 +25,14 @@ def known_tasks() -> list[str]:
 
 
 def make_task(cfg: dict) -> Task:
-    name = cfg.get("name") if isinstance(cfg, dict) else None
-    known = known_tasks()
-    if name not in known:
-        raise ConfigError(f"task.name={name!r} is not a known task; known tasks: {known} "
-                          f"(each is envs/tasks/<name>.py + conf/task/<name>.yaml)")
-    return importlib.import_module(f"envs.tasks.{name}").make_task(cfg)
+    module = cfg.get("module") if isinstance(cfg, dict) else None
+    if not module:
+        raise ConfigError(f"task: no 'module' naming the task's code (compose conf/task/<name>.yaml; "
+                          f"built-in tasks: {known_tasks()})")
+    try:
+        found = importlib.import_module(str(module))
+    except ImportError as e:
+        raise ConfigError(f"task.module={module!r} does not import ({e}); built-in tasks: {known_tasks()}") from None
+    if not hasattr(found, "make_task"):
+        raise ConfigError(f"task.module={module!r} defines no make_task(cfg)")
+    return found.make_task(cfg)
