@@ -103,7 +103,7 @@ class TrackingReward:
     def __init__(self, env, artifact: str | None = None, norm: str = "l2sq", scale: float = 1.0,
                  dtype: str = "auto", profile: bool = False, cuda_graph: bool = False, prefetch: bool = False,
                  check_labels: bool = False, predictor=None) -> None:
-        from trackrl.predictor.incremental import IncrementalPredictor
+        from trackrl.predictor import IncrementalPredictor
 
         if norm not in NORMS:
             raise ConfigError(f"reward track.params.norm: unknown norm '{norm}', expected one of {NORMS}")

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from trackrl.artifacts import Artifact
-from trackrl.report import write_report
+from runners.report import write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 ITERATIONS = 40

@@ -10,7 +10,8 @@ import pytest
 from runners.run_artifact import ITERATION_SCHEMA, write_run_artifact
 from trackrl.artifacts import ArtifactWriter
 from trackrl.errors import DataError
-from trackrl.report import curves, load_run, main, method_of, write_report
+from runners.report import curves, load_run, method_of, write_report
+from trackrl.report import main
 
 TASK = {"name": "grasp_lift", "task_terms": {"goal_progress": {"func": "envs.rewards:GoalProgress", "weight": 2000.0}},
         "dense_terms": {"lift": {"func": "envs.rewards:lift_height", "weight": 20.0}}}

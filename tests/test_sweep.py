@@ -16,7 +16,7 @@ import pytest
 from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
 
-from trackrl.report import write_report
+from runners.report import write_report
 from trackrl.stage import CONF_DIR
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,7 +5,7 @@
 #            giving it; the released code sums task + track, i.e. λ = 1)
 #   energy:  the same joint-speed penalties as reward=dense/task
 # The predictor artifact path is filled in by the runner from the source/preprocess/predictor groups.
-method: ours        # the run's method in reports (trackrl/report.py)
+method: ours        # the run's method in reports (runners/report.py)
 scale: 0.1          # every term x this before PPO: the released code multiplies task + track by 0.1 before PPO
 task_weight: 1.0       # λ
 task_terms: ${task.task_terms}
