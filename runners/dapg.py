@@ -87,6 +87,10 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
                         f"train split, {int((train & good).sum())} of them with fingertip error <= "
                         f"max_error_mm={max_error_mm:g} (errors: {np.round(demos['seq_error_mm'], 1).tolist()[:8]})")
     task = env.cfg["task"]
+    own = [term.name for term in env.task_obs["policy"]]
+    if own:   # e.g. lift_throw's bin: the human demos hold no such thing
+        raise ArtifactError(f"{where}: task {task.get('name')} gives its policy its own observations {own}, which "
+                            f"the retargeted human demos cannot fill; DAPG runs on tasks without them")
     n_obj, n_pts = int(env.object_clouds.shape[1]), int(env.object_clouds.shape[2])
     seed = int(task.get("cloud_seed", 0))
     points: dict[int, np.ndarray] = {}
@@ -129,6 +133,7 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
                             goal_label=t["goal"].long(), object_clouds=t["cloud"].float(), num_envs=len(t["qpos"]),
                             num_actions=robot.num_actions)
     state.qpos, state.task = state.robot_qpos, SimpleNamespace(cloud_order=t["order"].long())
+    state.task_obs = {"policy": [], "critic": []}
     obs = TensorDict({"policy": observations.policy_obs(state), "cloud": observations.cloud_obs(state)},
                      batch_size=[state.num_envs], device=dev)
     live = env.get_observations()

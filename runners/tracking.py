@@ -95,9 +95,11 @@ def check_predictor_fits(meta: dict, env, where: str) -> None:
 class TrackingReward:
     """Reward-manager term ``{func: runners.tracking:TrackingReward, weight, params}``.
 
-    params: ``artifact`` (path of the stage-2 predictor MCAP; filled in by the runner), ``norm``,
-    ``scale``, ``dtype`` (predictor compute dtype; ``auto``: bfloat16 on CUDA, float32 on CPU), ``profile``;
-    ``cuda_graph``, ``prefetch``, ``check_labels`` (the runner copies them from the ``speed`` group).
+    params (conf/reward/ours.yaml): ``norm``, ``scale``, ``dtype`` (predictor compute dtype; ``auto``:
+    bfloat16 on CUDA, float32 on CPU), ``artifact`` (a predictor MCAP to load when no ``predictor`` is
+    given). The runner gives, through the env's ``term_args`` (:func:`runners.train.tracking_args`):
+    ``predictor`` (Π_h, loaded once), ``artifact`` (its path), ``profile``, and ``cuda_graph``,
+    ``prefetch``, ``check_labels`` from the ``speed`` group.
     """
 
     def __init__(self, env, artifact: str | None = None, norm: str = "l2sq", scale: float = 1.0,
@@ -109,8 +111,8 @@ class TrackingReward:
             raise ConfigError(f"reward track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
         if predictor is None:
             if not artifact:
-                raise ConfigError("reward track.params.artifact: no predictor artifact given (the runner "
-                                  "fills it from the source/preprocess/predictor config groups)")
+                raise ConfigError("reward track.params.artifact: no predictor given (the runner loads Π_h "
+                                  "from the source/preprocess/predictor config groups and hands it over)")
             from trackrl.artifacts import Artifact
             from trackrl.predictor import load_predictor
 

@@ -106,7 +106,8 @@ def amp_run(human_motion_overrides, human_motion_artifact, tmp_path_factory):
     from runners.train import train
     from trackrl.stage import compose
 
-    cfg = compose("run", human_motion_overrides + ["scale=smoke", "reward=amp"])
+    # episodes of one iteration's 4 steps: every iteration ends (and logs) an episode in every world
+    cfg = compose("run", human_motion_overrides + ["scale=smoke", "reward=amp", "episode_length=4"])
     return train(cfg, run_dir=tmp_path_factory.mktemp("amp_run"))
 
 

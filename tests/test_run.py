@@ -94,7 +94,9 @@ def test_ours_run_writes_logs_checkpoints_and_run_mcap(straight, human_motion_ar
 
 @pytest.mark.parametrize("reward", ["dense", "task"])
 def test_two_iteration_runs_of_the_other_presets(overrides, reward, tmp_path):
-    run = train(cfg(overrides, f"reward={reward}", "agent.max_iterations=2", "eval.steps=0"), run_dir=tmp_path)
+    # episodes of one iteration's 4 steps: the last iteration ends (and logs) an episode in every world
+    run = train(cfg(overrides, f"reward={reward}", "agent.max_iterations=2", "eval.steps=0", "episode_length=4"),
+                run_dir=tmp_path)
     art = Artifact(run.artifact, stage="run", schema_version=1)
     assert run.iterations == 2 and art.meta.upstream == {}          # no predictor behind these presets
     log = list(art.messages("/train/iteration"))[-1]["log"]

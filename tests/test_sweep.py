@@ -67,8 +67,10 @@ def test_slurm_launcher_needs_the_submitit_plugin():
 def test_smoke_sweep_end_to_end_through_the_report(human_motion_overrides, human_motion_artifact, tmp_path):
     sweep = tmp_path / "paper_baselines_smoke"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    # episodes of one iteration's 4 steps: the last iteration ends an episode in every world, so every
+    # run has a final success (the smoke scale's 20-step episodes left that to the random start phases)
     cmd = [sys.executable, "-m", "trackrl.run", "-m", "+experiment=paper_baselines_smoke",
-           f"hydra.sweep.dir={sweep}", *human_motion_overrides]
+           f"hydra.sweep.dir={sweep}", "episode_length=4", *human_motion_overrides]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())

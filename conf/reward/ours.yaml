@@ -4,7 +4,8 @@
 #            (applied by runners/train.py before the env is built; the paper fixes λ across tasks without
 #            giving it; the released code sums task + track, i.e. λ = 1)
 #   energy:  the same joint-speed penalties as reward=dense/task
-# The predictor artifact path is filled in by the runner from the source/preprocess/predictor groups.
+# Π_h: the runner finds (or builds) the predictor artifact of the source/preprocess/predictor groups,
+# loads it once and hands it to the term (runners/train.py: tracking_args).
 method: ours        # the run's method in reports (runners/report.py)
 scale: 0.1          # every term x this before PPO: the released code multiplies task + track by 0.1 before PPO
 task_weight: 1.0       # λ
@@ -14,7 +15,7 @@ terms:
     func: "runners.tracking:TrackingReward"
     weight: 10.0       # untuned: ~0.01 m² error of 4 tips -> −0.1 per step, a few times the energy terms
     params:
-      artifact: null   # filled by runners.train
+      artifact: null   # a predictor.mcap path here wins over the cache lookup
       norm: l2sq       # l2sq (paper: squared L2 over rewarded tips) | l1mean (released code: mean |·|)
       scale: 1.0
       dtype: auto      # Π_h compute dtype: auto (bfloat16 on CUDA: 2.4x faster at 16k worlds, 0.10-0.16 mm from
