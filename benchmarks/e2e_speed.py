@@ -54,7 +54,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from runners.distributed import RankInfo  # noqa: E402
-from runners.train import build_stage3, resolve_device  # noqa: E402
+from runners.train import build_stage3  # noqa: E402
+from trackrl.devices import resolve_device  # noqa: E402
 from trackrl.stage import CONF_DIR, compose, setup_torch, to_dict  # noqa: E402
 
 OPTIONS = {
@@ -269,7 +270,7 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
         "sync_sites": debug,
     }
     if graph_check and b.tracking is not None and b.tracking.inc.cuda_graph:
-        result["graph_check"] = check_pi_h_graph(b.reward["terms"]["track"]["params"]["artifact"], b.env.num_envs,
+        result["graph_check"] = check_pi_h_graph(str(b.predictor.path), b.env.num_envs,
                                                  int(b.env.object_clouds.shape[1]), device)
     close = getattr(b.env, "close", None)
     if callable(close):

@@ -1,6 +1,6 @@
 """Retargeting + demonstration-guided RL (DAPG; the paper's "Retargeting, followed by demo-guided RL").
 
-Demos: the human sequences retargeted to the robot (:mod:`trackrl.retarget`, ``retargeted.mcap``),
+Demos: the human sequences retargeted to the robot (:mod:`runners.retarget`, ``retargeted.mcap``),
 turned into the env's own (observation, action) pairs by :func:`demo_dataset` — the observation
 groups are computed by the env's functions (:func:`envs.observations.policy_obs` /
 :func:`~envs.observations.cloud_obs`) on the retargeted state, so the layouts cannot drift:
@@ -20,7 +20,7 @@ behaviour-cloning term on demo pairs, the demos' "advantage" decaying with the i
 
     L = L_PPO + w_k * E_demo[-log pi(a_demo | s_demo)],     w_k = lambda0 * lambda1^k
 
-(λ0 = 1.0 — hand_dapg uses 1e-2 —, λ1 = 0.95; FACTS §3). rsl-rl's PPO advantages are normalised to
+(λ0 = 1.0 — hand_dapg uses 1e-2 —, λ1 = 0.95; docs/reference.md §3). rsl-rl's PPO advantages are normalised to
 unit std, the scale mjrl's demo advantage is relative to. Joint optimisation without copying
 ``PPO.update``: the BC term of a fresh demo minibatch is one of :class:`~runners.ppo.CappedLrPPO`'s
 ``extra_losses`` (back-propagated from the optimiser's wrapped ``zero_grad``, right before rsl-rl's
@@ -87,6 +87,10 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
                         f"train split, {int((train & good).sum())} of them with fingertip error <= "
                         f"max_error_mm={max_error_mm:g} (errors: {np.round(demos['seq_error_mm'], 1).tolist()[:8]})")
     task = env.cfg["task"]
+    own = [term.name for term in env.task_obs["policy"]]
+    if own:   # e.g. lift_throw's bin: the human demos hold no such thing
+        raise ArtifactError(f"{where}: task {task.get('name')} gives its policy its own observations {own}, which "
+                            f"the retargeted human demos cannot fill; DAPG runs on tasks without them")
     n_obj, n_pts = int(env.object_clouds.shape[1]), int(env.object_clouds.shape[2])
     seed = int(task.get("cloud_seed", 0))
     points: dict[int, np.ndarray] = {}
@@ -129,6 +133,7 @@ def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tu
                             goal_label=t["goal"].long(), object_clouds=t["cloud"].float(), num_envs=len(t["qpos"]),
                             num_actions=robot.num_actions)
     state.qpos, state.task = state.robot_qpos, SimpleNamespace(cloud_order=t["order"].long())
+    state.task_obs = {"policy": [], "critic": []}
     obs = TensorDict({"policy": observations.policy_obs(state), "cloud": observations.cloud_obs(state)},
                      batch_size=[state.num_envs], device=dev)
     live = env.get_observations()
@@ -173,7 +178,7 @@ class DAPGPPO(CappedLrPPO):
     # ------------------------------------------------------------ demos
     def attach_demos(self, env) -> None:
         from trackrl.artifacts import Artifact
-        from trackrl.retarget import DEMOS, SCHEMA_VERSION, STAGE, retargeted_artifact
+        from runners.retarget import DEMOS, SCHEMA_VERSION, STAGE, retargeted_artifact
 
         c = self.demo_cfg
         if c.get("artifact"):

@@ -53,13 +53,28 @@ def run_config(run_dir: Path) -> dict:
 
     if (run_dir / "run.mcap").exists():
         try:
-            return Artifact(run_dir / "run.mcap", stage="run").meta.config
+            return with_task_terms(Artifact(run_dir / "run.mcap", stage="run").meta.config)
         except ArtifactError as e:
             if not (run_dir / ".hydra" / "config.yaml").exists():
                 raise ConfigError(f"run={run_dir}: {e}") from None
     if (run_dir / ".hydra" / "config.yaml").exists():
-        return to_dict(OmegaConf.load(run_dir / ".hydra" / "config.yaml"))
+        return with_task_terms(to_dict(OmegaConf.load(run_dir / ".hydra" / "config.yaml")))
     raise ConfigError(f"run={run_dir}: no run.mcap and no .hydra/config.yaml there: not a trackrl.run folder")
+
+
+TASK_KEYS = ("module", "observations", "terminations")
+
+
+def with_task_terms(c: dict) -> dict:
+    """A run config saved before task yamls named their module and terms gets them from the task's
+    current yaml (conf/task/<name>.yaml); a config that has them is returned as it is."""
+    task = c.get("task") or {}
+    if all(k in task for k in TASK_KEYS):
+        return c
+    from trackrl.stage import compose
+
+    current = to_dict(compose("env", [f"task={task.get('name')}"]))["task"]
+    return {**c, "task": {**{k: current[k] for k in TASK_KEYS}, **task}}
 
 
 def _checkpoint(run_dir: Path, given) -> Path:
@@ -89,10 +104,9 @@ def _predictor_from_run(run_dir: Path, reward: dict) -> None:
     path = summary.get("predictor_artifact")
     if not path or not Path(path).exists():
         return
-    for group in ("terms", "task_terms"):
-        for name in tracking_terms(reward.get(group) or {}):
-            term = reward[group][name]
-            term["params"] = {**(term.get("params") or {}), "artifact": path}
+    for group, name in tracking_terms(reward):
+        term = reward[group][name]
+        term["params"] = {**(term.get("params") or {}), "artifact": path}
 
 
 def _viewer(env, world: int):
@@ -125,7 +139,9 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     from runners.rollout import rollout
     from runners.run_artifact import write_rollout
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
-    from runners.train import _predictor_upstream, build_env, env_reward_cfg, find_tracking_term, resolve_device
+    from runners.train import build_env, env_reward_cfg, find_tracking_term, predictor_of, tracking_args
+    from trackrl.predictor import load_predictor
+    from trackrl.devices import resolve_device
     from trackrl.artifacts import ArtifactWriter, file_digest
 
     p = to_dict(cfg)
@@ -151,8 +167,11 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     torch.manual_seed(int(p["seed"]))
     reward = env_reward_cfg(c["reward"])
     _predictor_from_run(run_dir, reward)
-    upstream = _predictor_upstream({**c, "device": device, "force": False}, reward)
-    env = build_env({**c, "num_envs": int(p["num_envs"]), "seed": int(p["seed"])}, reward, device)
+    predictor = predictor_of({**c, "device": device, "force": False}, reward)
+    upstream = {} if predictor is None else {"predictor": predictor.digest}
+    pi_h = None if predictor is None else load_predictor(predictor, device)
+    env = build_env({**c, "num_envs": int(p["num_envs"]), "seed": int(p["seed"])}, reward, device,
+                    tracking_args(c, predictor, pi_h))
     tracking = find_tracking_term(env)
     ienv = InstrumentedEnv(env, tracking)
     viewer, on_step = _viewer(env, world) if p["viewer"] else (None, None)

@@ -53,6 +53,7 @@ import torch
 from trackrl.errors import ArtifactError, ConfigError, TrackrlError
 
 NORMS = ("l2sq", "l1mean")
+TRACK_FUNC = "runners.tracking:TrackingReward"   # the term's ``func`` in conf/reward/ours.yaml
 
 
 def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: torch.Tensor,
@@ -67,35 +68,26 @@ def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: 
     raise ConfigError(f"reward track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
 
 
-def check_predictor_fits(meta: dict, env, where: str, layout: list[str] | None = None) -> None:
-    """Refuse a predictor trained for another keypoint layout, label vocabulary or cloud size.
+def check_predictor_fits(meta: dict, env, where: str) -> None:
+    """Refuse a predictor trained for another label vocabulary, cloud size or object count.
 
-    ``meta`` is the predictor's ``meta`` (``vocab``, ``num_points``, ``max_objects``, ...); ``layout``
-    the human keypoint names the predictor was trained on (from its artifact), compared with the
-    env's ``keypoint_names`` when both are known.
+    ``meta`` is the predictor's ``meta`` (:attr:`trackrl.predictor.Predictor.meta`: ``vocab``,
+    ``num_points``, ``max_objects``, ...).
     """
     from trackrl.objects import NUM_LABELS
 
-    num_kp = int(env.keypoints.shape[1])
-    if "num_keypoints" in meta and int(meta["num_keypoints"]) != num_kp:
-        raise ArtifactError(f"{where}: predictor predicts {meta['num_keypoints']} keypoints, the robot "
-                            f"maps {num_kp}; retrain stage 2 for this keypoint layout")
-    names = getattr(env, "keypoint_names", None)
-    if layout is not None and names is not None and list(layout) != list(names):
-        raise ArtifactError(f"{where}: predictor keypoint layout {list(layout)} differs from the robot's "
-                            f"mapped layout {list(names)}; retrain stage 2 for this layout")
-    vocab = int(getattr(env, "num_labels", NUM_LABELS))
-    if "vocab" in meta and int(meta["vocab"]) != vocab:
+    vocab = NUM_LABELS
+    if int(meta["vocab"]) != vocab:
         raise ArtifactError(f"{where}: predictor label vocabulary has {meta['vocab']} labels, the task "
                             f"uses {vocab} (0 = none, DexYCB object ids); retrain stage 2")
     top = int(env.goal_label.max().item()) if env.goal_label.numel() else 0
-    if "vocab" in meta and top >= int(meta["vocab"]):
+    if top >= int(meta["vocab"]):
         raise ArtifactError(f"{where}: env goal label {top} is outside the predictor's vocabulary "
                             f"0..{int(meta['vocab']) - 1}")
-    if "num_points" in meta and int(meta["num_points"]) != int(env.object_clouds.shape[2]):
+    if int(meta["num_points"]) != int(env.object_clouds.shape[2]):
         raise ArtifactError(f"{where}: predictor takes {meta['num_points']} points per object cloud, the "
                             f"env gives {env.object_clouds.shape[2]}")
-    if "max_objects" in meta and int(env.object_clouds.shape[1]) > int(meta["max_objects"]):
+    if int(env.object_clouds.shape[1]) > int(meta["max_objects"]):
         raise ArtifactError(f"{where}: env has {env.object_clouds.shape[1]} objects, the predictor was "
                             f"trained for at most {meta['max_objects']}")
 
@@ -103,28 +95,30 @@ def check_predictor_fits(meta: dict, env, where: str, layout: list[str] | None =
 class TrackingReward:
     """Reward-manager term ``{func: runners.tracking:TrackingReward, weight, params}``.
 
-    params: ``artifact`` (path of the stage-2 predictor MCAP; filled in by the runner), ``norm``,
-    ``scale``, ``dtype`` (predictor compute dtype; ``auto``: bfloat16 on CUDA, float32 on CPU), ``profile``;
-    ``cuda_graph``, ``prefetch``, ``check_labels`` (the runner copies them from the ``speed`` group).
+    params (conf/reward/ours.yaml): ``norm``, ``scale``, ``dtype`` (predictor compute dtype; ``auto``:
+    bfloat16 on CUDA, float32 on CPU), ``artifact`` (a predictor MCAP to load when no ``predictor`` is
+    given). The runner gives, through the env's ``term_args`` (:func:`runners.train.tracking_args`):
+    ``predictor`` (Π_h, loaded once), ``artifact`` (its path), ``profile``, and ``cuda_graph``,
+    ``prefetch``, ``check_labels`` from the ``speed`` group.
     """
 
     def __init__(self, env, artifact: str | None = None, norm: str = "l2sq", scale: float = 1.0,
                  dtype: str = "auto", profile: bool = False, cuda_graph: bool = False, prefetch: bool = False,
                  check_labels: bool = False, predictor=None) -> None:
-        from trackrl.predictor.incremental import IncrementalPredictor
+        from trackrl.predictor import IncrementalPredictor
 
         if norm not in NORMS:
             raise ConfigError(f"reward track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
         if predictor is None:
             if not artifact:
-                raise ConfigError("reward track.params.artifact: no predictor artifact given (the runner "
-                                  "fills it from the source/preprocess/predictor config groups)")
+                raise ConfigError("reward track.params.artifact: no predictor given (the runner loads Π_h "
+                                  "from the source/preprocess/predictor config groups and hands it over)")
             from trackrl.artifacts import Artifact
             from trackrl.predictor import load_predictor
 
             predictor = load_predictor(Artifact(Path(artifact)) if isinstance(artifact, (str, Path))
                                        else artifact, env.device)
-        check_predictor_fits(dict(getattr(predictor, "meta", {}) or {}), env, f"predictor {artifact}")
+        check_predictor_fits(predictor.meta, env, f"predictor {artifact}")
         self.env = env
         self.norm, self.scale, self.profile = norm, float(scale), bool(profile)
         self.device = torch.device(env.device)

@@ -10,7 +10,8 @@ import pytest
 from runners.run_artifact import ITERATION_SCHEMA, write_run_artifact
 from trackrl.artifacts import ArtifactWriter
 from trackrl.errors import DataError
-from trackrl.report import curves, load_run, main, method_of, write_report
+from runners.report import curves, load_run, method_of, write_report
+from trackrl.report import main
 
 TASK = {"name": "grasp_lift", "task_terms": {"goal_progress": {"func": "envs.rewards:GoalProgress", "weight": 2000.0}},
         "dense_terms": {"lift": {"func": "envs.rewards:lift_height", "weight": 20.0}}}
@@ -43,8 +44,18 @@ def sweep(tmp_path) -> Path:
 
 
 def test_method_inference():
+    """Runs written before the presets carried ``method`` (the fakes above, but amp) are told by their terms."""
     for m, r in REWARDS.items():
         assert method_of({"task": TASK, "reward": r}) == m
+
+
+def test_every_reward_preset_names_its_method():
+    from trackrl.stage import CONF_DIR, compose, to_dict
+
+    presets = sorted(p.stem for p in (CONF_DIR / "reward").glob("*.yaml"))
+    for preset in presets:
+        config = to_dict(compose("run", [f"reward={preset}"]))
+        assert config["reward"]["method"] == preset and method_of(config) == preset
 
 
 def test_table_curves_and_png(sweep):
