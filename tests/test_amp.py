@@ -196,8 +196,9 @@ def test_discriminator_stays_identical_across_ranks():
     procs = [ctx.Process(target=_rank, args=(r, 2, port, out)) for r in range(2)]
     for p in procs:
         p.start()
-    got = dict(out.get(timeout=120) for _ in procs)
+    # generous: two spawned interpreters importing torch can take minutes on a loaded 2-core box
+    got = dict(out.get(timeout=600) for _ in procs)
     for p in procs:
-        p.join(timeout=60)
+        p.join(timeout=120)
     assert all(p.exitcode == 0 for p in procs)
     assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(got[0], got[1]))

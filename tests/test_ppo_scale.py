@@ -107,11 +107,8 @@ def test_bounds_loss_pushes_means_back_into_the_box_and_only_there():
         assert all(p.grad is None for p in alg.actor.parameters())   # outside update(): plain zero_grad
 
 
-def test_presets_carry_the_released_reward_scales():
-    scales = {r: to_dict(compose("run", [f"reward={r}"]))["reward"]["scale"]
-              for r in ("ours", "dense", "task", "amp", "amp_dense", "dapg", "dapg_dense")}
-    assert scales == {"ours": 0.1, "dense": 0.01, "task": 0.1, "amp": 0.1, "amp_dense": 0.01, "dapg": 0.1,
-                      "dapg_dense": 0.01}
+def test_the_critic_learns_normalised_values_by_default():
+    # (the presets' reward scales are checked where every preset is composed: tests/test_sweep.py)
     assert to_dict(compose("run", []))["agent"]["critic"]["value_normalization"] is True
 
 

@@ -45,8 +45,9 @@ def test_experiment_sweeps_compose(name):
 
 
 def test_every_sweep_reward_preset_composes():
-    for reward in ("ours", "dense", "task", "amp", "amp_dense", "dapg", "dapg_dense"):
-        assert _hydra_cfg([f"reward={reward}"]).reward.scale == 1.0
+    scales = {"ours": 0.1, "dense": 0.01, "task": 0.1, "amp": 0.1, "amp_dense": 0.01, "dapg": 0.1, "dapg_dense": 0.01}
+    for reward, scale in scales.items():   # the released code's reward scales (conf/reward/*.yaml)
+        assert _hydra_cfg([f"reward={reward}"]).reward.scale == scale
 
 
 def test_slurm_launcher_needs_the_submitit_plugin():

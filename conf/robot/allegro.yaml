@@ -5,10 +5,10 @@ base_quat: [1.0, 0.0, 0.0, 0.0]
 home_arm: [0.0, -0.1187, 0.0, 0.4843, 3.1416, 0.9678, 0.0]  # palm centre 0.25 m above the origin, facing down, fingers along +x
 arm_speed: 0.5                   # rad/s at a = 1: arm target += arm_speed * dt * a (released code 1/6 rad/s;
                                  # 2.0 let exploration noise knock objects off the table: benchmarks/RESULTS.md)
-max_lr: 5.0e-3                   # PPO adaptive-KL lr clamp (FACTS §1: 5e-3 general)
+max_lr: 5.0e-3                   # PPO adaptive-KL lr clamp (docs/reference.md §1: 5e-3 general)
 palm_body: palm
 hand_gains: {kp: 40.0, kv: 5.0, torque: 1.0, damping: 0.1, armature: 0.01}
-# Released-code map (FACTS §1): Allegro ring fills the human LITTLE slot; the human ring slot is
+# Released-code map (docs/reference.md §1): Allegro ring fills the human LITTLE slot; the human ring slot is
 # the mean of Allegro middle and ring, fed to the predictor but not rewarded.
 keypoints:
   - {human: thumb, sites: [th_tip]}

@@ -6,10 +6,10 @@ base_quat: [1.0, 0.0, 0.0, 0.0]
 home_arm: [0.0, 0.0398, 0.0, 0.6676, 3.1416, 0.943, 0.0]  # palm 0.25 m above the origin, facing down, fingers along +x
 arm_speed: 0.5                   # rad/s at a = 1: arm target += arm_speed * dt * a (released code 1/6 rad/s;
                                  # 2.0 let exploration noise knock objects off the table: benchmarks/RESULTS.md)
-max_lr: 5.0e-4                   # FACTS §1: the released code caps SVH's lr at 5e-4
+max_lr: 5.0e-4                   # docs/reference.md §1: the released code caps SVH's lr at 5e-4
 palm_body: palm
 hand_gains: {kp: 40.0, kv: 5.0, torque: 1.0, damping: 0.1, armature: 0.01}
-# One-to-one fingertips (FACTS §1).
+# One-to-one fingertips (docs/reference.md §1).
 keypoints:
   - {human: thumb, sites: [thumb_tip]}
   - {human: index, sites: [index_tip]}

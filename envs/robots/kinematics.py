@@ -6,7 +6,7 @@ simulator runs) from the ``arm_base`` body, so there is no second robot descript
 5 human slots (sites averaged per :meth:`RobotSpec.keypoint_matrix`). ``q`` is (B, n_joints) in
 ``robot.arm_joints + robot.hand_joints`` order.
 
-pytorch-kinematics 0.10 + mujoco 4.0.1 work-around (FACTS §7): its ``JOINT_TYPE_MAP`` is keyed by
+pytorch-kinematics 0.10 + mujoco 4.0.1 work-around (docs/reference.md §7): its ``JOINT_TYPE_MAP`` is keyed by
 ``mjtJoint`` enums but looked up with ``np.int32`` joint types; we re-key it with plain ints.
 """
 

@@ -1,4 +1,4 @@
-"""Schunk SVH (right) on the xArm7, from primitives (kinematics: SCHUNK/FZI svh.urdf.xacro, FACTS §6).
+"""Schunk SVH (right) on the xArm7, from primitives (kinematics: SCHUNK/FZI svh.urdf.xacro, docs/reference.md §6).
 
 Hand frame = flange frame: fingers along +z, palm facing -x, index on +y. 20 hinges named as in the
 URDF (without the ``right_hand_`` prefix); 9 are driven (``LEADERS``) and the other 11 follow a

@@ -28,7 +28,7 @@ class WarpSim:
         mujoco.mj_forward(model, host)
         with wp.ScopedDevice(self.device):
             self.m = mjw.put_model(model)
-            # nconmax/njmax are per world in mujoco-warp 4.0 (FACTS §7).
+            # nconmax/njmax are per world in mujoco-warp 4.0 (docs/reference.md §7).
             self.d = mjw.put_data(model, host, nworld=nworld, nconmax=nconmax, njmax=njmax)
             self.graph = None
             if capture:

@@ -1,4 +1,4 @@
-"""UFactory xArm7 from primitives, with the real kinematics (menagerie ``ufactory_xarm7``, FACTS §6).
+"""UFactory xArm7 from primitives, with the real kinematics (menagerie ``ufactory_xarm7``, docs/reference.md §6).
 
 Bodies ``arm_base``, ``arm_link1`` .. ``arm_link7``; hinges and position servos ``arm_joint1`` ..
 ``arm_joint7`` (about each link's local z). The hand mounts on ``arm_link7``'s flange (local +z).

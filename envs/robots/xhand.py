@@ -1,4 +1,4 @@
-"""Robotera XHand (right) on the xArm7, from primitives (dimensions: FACTS §6, third-party URDFs).
+"""Robotera XHand (right) on the xArm7, from primitives (dimensions: docs/reference.md §6, third-party URDFs).
 
 Hand frame = flange frame: fingers along +z, palm facing -x, index on +y (the URDF's lateral x axis
 becomes our y; finger bases keep the URDF's heights above the wrist). 12 hinges, all servoed:
