@@ -1,7 +1,6 @@
 """A scripted grasp (the robots helper's envs/robots/scripted.py plan, lifted on to the goal height)
 succeeds on grasp_lift through the env's own action interface: the task's success rule fires."""
 
-import importlib
 
 import numpy as np
 import pytest
@@ -35,7 +34,7 @@ def test_scripted_grasp_succeeds_on_grasp_lift(robot):
     env = make_env([f"robot={robot}", "task=grasp_lift", "num_envs=1", "task.objects=[061_foam_brick]",
                     "task.spawn_low=[0.0,0.0]", "task.spawn_high=[0.0,0.0]", "task.yaw_range=[0.0,0.0]",
                     "task.randomize.arm_noise=0.0", "robot.arm_speed=2.0"])   # the plan's arm timing
-    grasp = importlib.import_module(f"envs.robots.{robot}").GRASP
+    grasp = env.robot.box_grasp
     keys = grasp_plan(env, grasp)
     for i in range(250):
         obs, rew, done, extras = env.step(scripted_actions(env, keys, i))

@@ -4,6 +4,7 @@ coupled: true                    # false: all 20 hand joints servoed independent
 base_pos: [-0.45, 0.0, 0.0]      # arm base on the table edge, canonical table frame (metres)
 base_quat: [1.0, 0.0, 0.0, 0.0]
 home_arm: [0.0, 0.0398, 0.0, 0.6676, 3.1416, 0.943, 0.0]  # palm 0.25 m above the origin, facing down, fingers along +x
+home_hand: {Thumb_Opposition: 0.5, j5: 0.5}   # hand joints (rad) at home; the others 0
 arm_speed: 0.5                   # rad/s at a = 1: arm target += arm_speed * dt * a (released code 1/6 rad/s;
                                  # 2.0 let exploration noise knock objects off the table: benchmarks/RESULTS.md)
 max_lr: 5.0e-4                   # docs/reference.md §1: the released code caps SVH's lr at 5e-4

@@ -22,7 +22,6 @@ ABDUCT = (1, 0, 0)
 THUMB_BASE = (-0.0182, 0.0193, -0.0460)
 # Thumb base frame: local z = hand +y (thumb direction at j0 = 0), local x = hand z, local y = hand x.
 THUMB_QUAT = parts.mat_quat([(0, 0, 1), (1, 0, 0), (0, 1, 0)])
-HOME = {"th_j0": 0.9, "th_j1": 0.1, "ff_j1": 0.1, "mf_j1": 0.1, "rf_j1": 0.1}
 
 
 def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
@@ -49,7 +48,7 @@ def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
 
 
 def make_robot(cfg: dict):
-    return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/allegro.py")
+    return xarm7.arm_hand_robot(cfg, add_hand, source="envs/robots/allegro.py", box_grasp=GRASP)
 
 # Scripted grasp (envs/robots/scripted.py): palm centre relative to the box centre, open and closed
 # hand poses. Found by `python -m envs.robots.scripted --robot allegro --search 1500` (random

@@ -59,5 +59,5 @@ def make_robot(cfg: dict) -> RobotSpec:
         hand_actuators=[a for a in acts if act_joint.get(a) not in arm],
         arm_speed=float(cfg["arm_speed"]), home_qpos=home,
         base_pos=tuple(float(v) for v in base.pos), base_quat=tuple(float(v) for v in base.quat),
-        palm_body=str(cfg.get("palm_body", "palm")), max_lr=float(cfg["max_lr"]), builder=builder,
+        palm_body=str(cfg.get("palm_body", "palm")), builder=builder,
         source=str(path))

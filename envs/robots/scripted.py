@@ -1,7 +1,8 @@
 """Scripted open-loop grasp: a physical check that a robot model can pick up a box.
 
 The palm (facing down, fingers along +x) moves over a box on the table, descends, the hand closes
-from its ``GRASP["open"]`` to its ``GRASP["close"]`` pose (per-hand constants in the robot module),
+from its ``GRASP["open"]`` to its ``GRASP["close"]`` pose (per-hand constants in the robot module,
+handed to its RobotSpec as ``box_grasp``),
 the arm lifts by ``LIFT`` and holds. Arm servo targets come from damped-least-squares IK on the
 classic MuJoCo model, planned once; the physics is mujoco-warp. ``run_grasp`` reports the box lift
 and, for coupled hands, the worst follower-vs-k*leader error during the grasp.
@@ -121,7 +122,10 @@ def run_grasp(robot: RobotSpec, nworld: int = 1, device: str = "cpu", box_xy=(0.
               grasp: dict | None = None, timestep: float = physics.TIMESTEP) -> dict:
     """Run the scripted grasp on mujoco-warp; returns lift/hold numbers and a recorded trajectory
     (one sample per 20 Hz control step)."""
-    grasp = grasp or importlib.import_module(f"envs.robots.{robot.name}").GRASP
+    grasp = grasp or robot.box_grasp
+    if grasp is None:
+        from trackrl.errors import ConfigError
+        raise ConfigError(f"robot {robot.name!r} has no scripted box grasp (its module passes none)")
     record_every = int(round(physics.CONTROL_DT / timestep))
     model = grasp_scene(robot, box_xy, timestep).compile()
     keys = plan(robot, grasp, model, box_xy)

@@ -61,10 +61,10 @@ class RobotSpec:
     base_pos: tuple
     base_quat: tuple
     palm_body: str
-    max_lr: float
     builder: Callable[[], mujoco.MjSpec] = field(repr=False, default=None)
     couplings: list[tuple[str, str, float]] = field(default_factory=list)  # (follower, leader, k)
     source: str = ""         # where the spec came from (module or MJCF path), for error messages
+    box_grasp: dict | None = None   # scripted grasp of a 5.5 cm box (envs/robots/scripted.py), if the module has one
 
     # ----------------------------------------------------------------- scene
     def build(self) -> mujoco.MjSpec:

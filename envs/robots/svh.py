@@ -40,7 +40,6 @@ THUMB_BASE = (-0.022, 0.028, 0.028)
 # Thumb base frame: local z = hand +y, local x = hand z (as the Allegro thumb), pre-turned 0.6 rad
 # out of the palm plane so that opposition 0..0.99 spans the SVH's thumb sweep.
 THUMB_QUAT = parts.mat_quat([(0, 0, 1), (1, 0, 0), (0, 1, 0)])
-HOME = {"Thumb_Opposition": 0.5, "j5": 0.5}
 
 
 def _j(name, axis=FLEX, offset=0.0):
@@ -116,8 +115,8 @@ def chain_torque_factor(leader: str) -> float:
 
 def make_robot(cfg: dict):
     couplings = COUPLINGS if cfg.get("coupled", True) else ()
-    home = dict(HOME)
-    return xarm7.arm_hand_robot(cfg, add_hand, home, source="envs/robots/svh.py", couplings=couplings)
+    return xarm7.arm_hand_robot(cfg, add_hand, source="envs/robots/svh.py", couplings=couplings,
+                                box_grasp=GRASP)
 
 
 # Scripted grasp (envs/robots/scripted.py): found by `python -m envs.robots.scripted --robot svh

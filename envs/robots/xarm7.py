@@ -31,7 +31,6 @@ LINKS = [
 ]
 ARMATURE = 0.1
 JOINTS = [f"arm_joint{i}" for i in range(1, 8)]
-MENAGERIE_HOME = (0.0, -0.247, 0.0, 0.909, 0.0, 1.156, 0.0)
 FLANGE_LENGTH = 0.02  # the flange disc on link7; the hand mounts at its face
 
 
@@ -64,12 +63,13 @@ def _link_geometry(body: mujoco.MjsBody, i: int, mass: float) -> None:
         parts.capsule(body, (0, 0, 0), nxt, r * 0.85, mass * 0.6, "arm", rgba)
 
 
-def arm_hand_robot(cfg: dict, add_hand, hand_home: dict[str, float], source: str,
-                   couplings=()) -> "RobotSpec":
+def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: dict | None = None) -> "RobotSpec":
     """A RobotSpec of xArm7 + a hand: ``add_hand(spec, mount_body, cfg)`` builds the hand.
 
     The hand frame (``hand_mount``) is the flange frame: fingers extend along its +z, the palm
-    faces its -x. Arm joints home to ``cfg["home_arm"]`` (7 angles), hand joints to ``hand_home``.
+    faces its -x. Arm joints home to ``cfg["home_arm"]`` (7 angles), hand joints to ``cfg["home_hand"]``
+    (joint -> rad; unnamed joints 0): the robot's whole home pose lives in its yaml. ``box_grasp``:
+    the module's scripted box grasp (envs/robots/scripted.py).
     """
     from envs.robots.spec import RobotSpec, parse_keypoints
 
@@ -94,15 +94,18 @@ def arm_hand_robot(cfg: dict, add_hand, hand_home: dict[str, float], source: str
     home_arm = [float(v) for v in cfg["home_arm"]]
     if len(home_arm) != len(JOINTS):
         raise _config_error(f"{where}: robot.home_arm needs {len(JOINTS)} angles, got {len(home_arm)}")
-    home = dict(zip(JOINTS, home_arm)) | {j: float(hand_home.get(j, 0.0)) for j in joints
-                                          if j not in JOINTS}
+    hand_home = {str(k): float(v) for k, v in (cfg.get("home_hand") or {}).items()}
+    unknown = sorted(set(hand_home) - set(joints))
+    if unknown:
+        raise _config_error(f"{where}: robot.home_hand names joints {unknown} the hand does not have")
+    home = dict(zip(JOINTS, home_arm)) | {j: hand_home.get(j, 0.0) for j in joints if j not in JOINTS}
     return RobotSpec(
         name=str(cfg["name"]), keypoints=parse_keypoints(cfg["keypoints"], where),
         arm_joints=list(JOINTS), hand_joints=[j for j in joints if j not in JOINTS],
         arm_actuators=[a for a in acts if a in JOINTS], hand_actuators=[a for a in acts if a not in JOINTS],
         arm_speed=float(cfg["arm_speed"]), home_qpos=home, base_pos=base_pos, base_quat=base_quat,
-        palm_body=str(cfg.get("palm_body", "palm")), max_lr=float(cfg["max_lr"]), builder=builder,
-        couplings=list(couplings), source=source)
+        palm_body=str(cfg.get("palm_body", "palm")), builder=builder, couplings=list(couplings),
+        source=source, box_grasp=box_grasp)
 
 
 def _config_error(msg: str):

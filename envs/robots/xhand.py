@@ -22,7 +22,6 @@ PALM_HALF = (0.016, 0.045, 0.047)
 PALM_CENTER = (0.0, -0.004, 0.052)
 THUMB_BASE = (-0.018, 0.022, 0.030)
 THUMB_QUAT = parts.mat_quat([(0, 0, 1), (1, 0, 0), (0, 1, 0)])  # local z = hand +y (see allegro)
-HOME = {"thumb_bend_joint": 0.8, "thumb_rota_joint1": 0.1}
 
 
 def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
@@ -44,7 +43,7 @@ def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
 
 
 def make_robot(cfg: dict):
-    return xarm7.arm_hand_robot(cfg, add_hand, HOME, source="envs/robots/xhand.py")
+    return xarm7.arm_hand_robot(cfg, add_hand, source="envs/robots/xhand.py", box_grasp=GRASP)
 
 
 # Scripted grasp (envs/robots/scripted.py), found by `python -m envs.robots.scripted --robot xhand
