@@ -179,7 +179,8 @@ def _rank(rank: int, world: int, port: int, out) -> None:
         env.keypoints = torch.rand(3, 5, 3, generator=g)
         term(env)
     term.update()
-    out.put((rank, [p.detach().clone() for p in term.disc.parameters()]))
+    # numpy, not tensors: torch shares tensors through file descriptors that vanish when this process exits
+    out.put((rank, [p.detach().cpu().numpy().copy() for p in term.disc.parameters()]))
     dist.destroy_process_group()
 
 
@@ -201,4 +202,4 @@ def test_discriminator_stays_identical_across_ranks():
     for p in procs:
         p.join(timeout=120)
     assert all(p.exitcode == 0 for p in procs)
-    assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(got[0], got[1]))
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(got[0], got[1]))
