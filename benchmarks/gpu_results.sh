@@ -9,6 +9,8 @@
 #
 #   bash benchmarks/gpu_results.sh RESULTS_DIR [MINUTES] [NUM_ENVS]
 #   SKIP_SPEED=1 ...   no env table / e2e breakdown;   SKIP_PPO=1 ...   no PPO runs;  SKIP_E2E=1 ... no e2e
+#   PPO_ARGS="k=v ..." extra overrides for every PPO run;  ENV_SIZES=1024,4096,16384 the env table's world counts
+#   EXTRA_RUNS="NAME=REWARD k=v ...|..." more PPO runs beside dense and task (e.g. a diagnostic variant)
 #   VARIANTS="base=|guide=predictor.train.input_noise=0.05 predictor.train.cloud_noise=0.01" ...
 #                      the stage-2 variants (default: these two, guide with object_subsample=2 too)
 #
@@ -51,7 +53,7 @@ pred=$!
 # the env table (also compiles warp's kernels before the PPO runs build their envs); ENV_TABLE=0: only
 # the compile (a 64-world pass), e.g. on a card whose rows RESULTS.md has already
 if [ "${SKIP_SPEED:-0}" != 1 ] && [ "${ENV_TABLE:-1}" = 1 ]; then
-    phase env_speed timeout 480 python benchmarks/env_speed.py --device cuda --num-envs 1024,4096,16384 \
+    phase env_speed timeout 480 python benchmarks/env_speed.py --device cuda --num-envs "${ENV_SIZES:-1024,4096,16384}" \
         --tasks grasp_lift,cabinet --robots allegro,xhand,svh
 else
     phase warm_kernels python benchmarks/env_speed.py --device cuda --num-envs 64 --steps 2 --warmup 2 \
@@ -60,12 +62,24 @@ fi
 ppo() {  # ppo REWARD EXTRA_OVERRIDES...
     local r=$1; shift
     phase "ppo_$r" python -m trackrl.run scale=gpu reward="$r" num_envs="$worlds" agent.max_minutes="$minutes" \
-        agent.max_iterations=100000 hydra.run.dir="$res/run-$r" "$@"
+        agent.max_iterations=100000 hydra.run.dir="$res/run-$r" ${PPO_ARGS:-} "$@"
 }
 ppo dense &
 p_dense=$!
 ppo task &
 p_task=$!
+p_extra=()
+if [ -n "${EXTRA_RUNS:-}" ]; then
+    IFS='|' read -r -a extra_runs <<< "$EXTRA_RUNS"
+    for spec in "${extra_runs[@]}"; do
+        name=${spec%%=*}; rest=${spec#*=}; rew=${rest%% *}; over=${rest#"$rew"}
+        # shellcheck disable=SC2086  # the overrides are meant to split on spaces
+        phase "ppo_$name" python -m trackrl.run scale=gpu reward="$rew" num_envs="$worlds" \
+            agent.max_minutes="$minutes" agent.max_iterations=100000 hydra.run.dir="$res/run-$name" \
+            ${PPO_ARGS:-} $over &
+        p_extra+=("$!")
+    done
+fi
 wait $pred
 python - "$res/sweep" <<'PY' >> "$res/progress.log" 2>&1
 # the guidance table of every variant; the best one (lowest mean surf_mm at H=20, model) -> chosen.txt
@@ -93,7 +107,7 @@ if [ -s "$res/sweep/chosen.txt" ]; then
 else
     log "stage 2 produced no predictor: no reward=ours run"
 fi
-wait $p_dense $p_task
+wait $p_dense $p_task "${p_extra[@]}"
 if [ "${SKIP_SPEED:-0}" != 1 ] && [ "${SKIP_E2E:-0}" != 1 ]; then   # last: the card is idle again; a hang is cut off
     phase e2e_speed timeout 420 python benchmarks/e2e_speed.py --device cuda --num-envs "$worlds" --iterations 2 \
         --predictor random-paper --variants baseline,default,graph+prefetch,graph+prefetch+bf16 \
