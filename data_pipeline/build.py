@@ -20,13 +20,15 @@ import numpy as np
 from tqdm import tqdm
 
 from data_pipeline import frames, schema
-from data_pipeline.dexycb import DexYCBReader, SequenceError, find_sequences
+from data_pipeline.dexycb import DexYCBReader, SequenceError, find_sequences, input_fingerprint
 from data_pipeline.hand_motion import Clip, process
 from trackrl import foxglove
 from trackrl.artifacts import Artifact, ArtifactWriter, artifacts_dir, cache_key, cached
 from trackrl.errors import ConfigError, DataError
 from trackrl.objects import DEXYCB_OBJECTS, surface_points
+from trackrl.config_schema import STAGE1
 from trackrl.stage import to_dict
+from trackrl.validation import validate
 
 log = logging.getLogger(__name__)
 CHOICES = {"long_gap": ("split", "skip"), "left_hand": ("mirror", "skip")}
@@ -41,14 +43,17 @@ def _sections(cfg) -> tuple[dict, dict]:
 
 def stage_key(cfg) -> str:
     """Hash of ``source`` + ``preprocess`` + schema version. The synthetic source's ``root`` is left
-    out (its data are a function of ``source.generator``); ``artifacts_dir``/``force``/``strict``
-    never enter."""
+    out (its data are a function of ``source.generator``); the dexycb source's key adds a fingerprint
+    of its input files (:func:`data_pipeline.dexycb.input_fingerprint`: path, size, mtime), so a
+    changed file is a cache miss; ``artifacts_dir``/``force``/``strict`` never enter."""
     source, pre = _sections(cfg)
-    if source.get("name") == "synthetic":
+    if source["name"] == "synthetic":
         from data_pipeline.synthetic import GENERATOR_VERSION
 
         source.pop("root", None)
         source["generator_version"] = GENERATOR_VERSION
+    elif source["name"] == "dexycb" and source.get("root") and Path(source["root"]).is_dir():
+        source["inputs"] = input_fingerprint(source["root"])
     return cache_key(schema.STAGE, source, pre, schema.SCHEMA_VERSION)
 
 
@@ -65,9 +70,10 @@ def human_motion_artifact(cfg, *, force: bool = False, strict: bool | None = Non
 
 
 def build_human_motion(cfg) -> Artifact:
-    """The stage-1 job: :func:`human_motion_artifact` with ``cfg.force`` and ``cfg.strict``."""
-    return human_motion_artifact(cfg, force=bool(cfg.get("force", False)),
-                                 strict=bool(cfg.get("strict", False)))
+    """The stage-1 job: :func:`human_motion_artifact` with ``cfg.force`` and ``cfg.strict``, after the
+    config is checked (:func:`trackrl.validation.validate`)."""
+    validate(cfg, STAGE1)
+    return human_motion_artifact(cfg, force=bool(cfg["force"]), strict=bool(cfg["strict"]))
 
 
 def _check(source: dict, pre: dict) -> None:
@@ -170,7 +176,9 @@ def write_human_motion(path: Path, source: dict, pre: dict, *, key: str, strict:
                 "source_start_frame": c.source_start_frame, "table_flipped": c.table_flipped,
             }, schema=schema.SEQUENCE_JSON_SCHEMA)
         summary["preprocess_s"] = round(time.perf_counter() - t0, 2)
-        w.write(schema.SUMMARY_TOPIC, summary, schema=schema.SUMMARY_JSON_SCHEMA)
+        # volatile: its generation/preprocess seconds differ between identical builds (the counts in it
+        # follow from the arrays and sequences, which the content digest covers)
+        w.write(schema.SUMMARY_TOPIC, summary, schema=schema.SUMMARY_JSON_SCHEMA, volatile=True)
         _write_viz(w, clips[: int(pre["viz_sequences"])], dict(zip(ids, points)), fps)
     print(format_summary(summary))
 
@@ -213,7 +221,7 @@ def _write_viz(w: ArtifactWriter, clips: list[Clip], clouds: dict, fps: float) -
             msg = foxglove.scene_update(t_ns, ents, sphere_size=0.006, frame_id=schema.FRAME_ID,
                                         sizes={"fingertips": 0.015, "wrist": 0.02},
                                         delete_all=(t == 0))
-            w.write_proto(schema.VIZ_TOPIC, msg, log_time_ns=t_ns)
+            w.write_proto(schema.VIZ_TOPIC, msg, log_time_ns=t_ns, volatile=True)   # stamped with t_ns
             frame += 1
         frame += int(fps)  # a one-second pause between clips
 

@@ -64,6 +64,23 @@ def find_sequences(root: str | Path) -> list[Path]:
     return seqs
 
 
+def input_fingerprint(root: str | Path) -> str:
+    """A hash of every file under ``root`` (relative path, size, mtime in ns), in sorted order: a
+    changed, added or removed input file gives a new stage-1 cache key. Stats only, no reads."""
+    import hashlib
+    import os
+
+    root = Path(root)
+    h = hashlib.sha256()
+    for folder, dirs, files in os.walk(root):
+        dirs.sort()
+        for name in sorted(files):
+            p = Path(folder) / name
+            st = p.stat()
+            h.update(f"{p.relative_to(root).as_posix()}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:16]
+
+
 def _load_yaml(path: Path, reason: str) -> dict:
     if not path.is_file():
         raise SequenceError(f"{path}: file missing", reason)
@@ -195,6 +212,9 @@ class DexYCBReader:
             if j.shape != (1, NUM_JOINTS, 3):
                 raise SequenceError(f"{path}: joint_3d has shape {j.shape}, expected "
                                     f"[1, 21, 3]", "bad labels")
+            if not np.isfinite(j).all():   # a frame without a hand is all -1, never NaN/inf
+                raise SequenceError(f"{path}: joint_3d holds NaN/inf ({int((~np.isfinite(j)).sum())} "
+                                    f"values)", "non-finite joints")
             out[f] = j[0]
         return out
 
@@ -213,6 +233,10 @@ class DexYCBReader:
         if pose.shape != (num_frames, num_objects, 7):
             raise SequenceError(f"{path}: pose_y has shape {pose.shape}, expected "
                                 f"[{num_frames}, {num_objects}, 7]", "bad poses")
+        if not np.isfinite(pose).all():   # a missing pose is [0,0,0,1,0,0,0], never NaN/inf
+            bad = np.nonzero(~np.isfinite(pose).all(axis=(1, 2)))[0]
+            raise SequenceError(f"{path}: pose_y holds NaN/inf in {len(bad)} frame(s) (first: {bad[0]})",
+                                "non-finite poses")
         missing = np.all(pose == np.array([0, 0, 0, 1, 0, 0, 0.0]), axis=-1)
         for k in range(num_objects):
             if missing[:, k].all():
@@ -223,5 +247,9 @@ class DexYCBReader:
                 nearest = good[np.abs(idx[:, None] - good[None]).argmin(1)]
                 pose[:, k] = pose[nearest, k]
         quat = frames.xyzw_to_wxyz(pose[..., :4])
-        quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+        norm = np.linalg.norm(quat, axis=-1, keepdims=True)
+        if (norm < 1e-6).any():   # a zero quaternion would become NaN below
+            raise SequenceError(f"{path}: pose_y has a zero quaternion in "
+                                f"{int((norm < 1e-6).sum())} pose(s)", "bad poses")
+        quat /= norm
         return pose[..., 4:], quat

@@ -45,11 +45,14 @@ from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, tr
 from runners.tracking import TRACK_FUNC, TrackingReward
 from trackrl import preempt
 from trackrl.artifacts import Artifact
+from trackrl.config_schema import STAGE3
 from trackrl.devices import resolve_device
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.predictor import SCHEMA_VERSION as PREDICTOR_SCHEMA_VERSION, STAGE as PREDICTOR_STAGE
 from trackrl.predictor import load_predictor, predictor_artifact
-from trackrl.stage import setup_torch, to_dict
+from trackrl.objects import NUM_LABELS
+from trackrl.stage import setup_torch
+from trackrl.validation import check_writable, validate
 
 
 @dataclass
@@ -117,6 +120,25 @@ def predictor_of(c: dict, reward: dict) -> Artifact | None:
     return predictor_artifact({**c, "resume": True})
 
 
+def check_predictor_config(c: dict) -> None:
+    """Refuse, before stage 2 trains it, a Π_h config that cannot serve the task: its label vocabulary
+    must be the task's (:data:`trackrl.objects.NUM_LABELS`) and its cloud size the task's
+    ``num_points`` (:func:`runners.tracking.check_predictor_fits` checks a trained one the same way)."""
+    found = tracking_terms(c["reward"])
+    if not found or any((c["reward"][g][n].get("params") or {}).get("artifact") for g, n in found):
+        return   # no tracking term, or an explicit artifact: checked when the term loads it
+    model = c["predictor"]["model"]
+    bad = []
+    if int(model["vocab"]) != NUM_LABELS:
+        bad.append(f"predictor.model.vocab={model['vocab']}: the task's labels are 0..{NUM_LABELS - 1} "
+                   f"(expected {NUM_LABELS})")
+    if int(model["num_points"]) != int(c["task"]["num_points"]):
+        bad.append(f"predictor.model.num_points={model['num_points']}: the task's clouds have "
+                   f"task.num_points={c['task']['num_points']} points")
+    if bad:
+        raise ConfigError("predictor does not fit the task: " + "; ".join(bad))
+
+
 def tracking_args(c: dict, artifact: Artifact | None, pi_h) -> dict:
     """The tracking term's constructor arguments from outside the reward preset: Π_h, loaded once,
     and the run's ``profile`` and ``speed`` switches ({} without a tracking term)."""
@@ -177,7 +199,7 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
         predictor = predictor_of(c_dev, reward)
         upstream = {} if predictor is None else {"predictor": predictor.digest}
         # seeded after stages 1-2 (which draw random numbers only when they must train); per rank
-        seed = rank_seed(int(c.get("seed", 0)), rank)
+        seed = rank_seed(int(c["seed"]), rank)
         torch.manual_seed(seed)
         np.random.seed(seed)
         # Π_h is built once, here, after the seed (its module's initial weights draw from torch's
@@ -191,14 +213,14 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
     if c["reward"].get("algorithm"):  # a baseline preset brings its PPO subclass (conf/reward/amp.yaml, dapg.yaml)
         agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
     per_step = bool(c["speed"]["per_step_checks"])
-    nan_checks = bool(agent.get("check_for_nan", True))
+    nan_checks = bool(agent["check_for_nan"])
     # without per-step checks the env wrapper checks rsl-rl's NaN conditions once per rollout instead
-    ienv = InstrumentedEnv(env, tracking, profile=bool(c.get("profile", False)), check_actions=nan_checks,
+    ienv = InstrumentedEnv(env, tracking, profile=bool(c["profile"]), check_actions=nan_checks,
                            check_outputs=nan_checks and not per_step,
                            check_every=1 if per_step else int(agent["num_steps_per_env"]))
     train_cfg = train_cfg_from(agent, env.num_envs)
     train_cfg["check_for_nan"] = nan_checks and per_step
-    with distributed.shared_init(rank, int(c.get("seed", 0))):   # identical networks on every rank
+    with distributed.shared_init(rank, int(c["seed"])):   # identical networks on every rank
         runner = TrackrlRunner(ienv, train_cfg, log_dir=str(run_dir), device=device, writer=rank.is_writer)
     runner.logger.defer_episodes = not per_step
     upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
@@ -210,15 +232,16 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
     ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None)."""
     started = time.time()
-    c = to_dict(cfg)
+    c = validate(cfg, STAGE3)   # types, ranges, NaN, writable artifacts_dir: before any work
+    check_predictor_config(c)   # the Π_h that stage 2 would train fits the task: before training it
     rank = rank or RankInfo.from_env()
     run_dir = Path(run_dir or c.get("run_dir") or "outputs/run/manual").absolute()
-    run_dir.mkdir(parents=True, exist_ok=True)
-    device = resolve_device(str(c.get("device", "cpu")), rank)
+    check_writable(run_dir, "hydra.run.dir")
+    device = resolve_device(str(c["device"]), rank)
     if rank.distributed and device.startswith("cuda"):  # a bare "cuda" tensor is this rank's GPU, not GPU 0
         torch.cuda.set_device(device)
     setup_torch(device)
-    plan = resume.plan(c.get("resume", False), run_dir, c)   # before any expensive work
+    plan = resume.plan(c["resume"], run_dir, c)   # before any expensive work
     if plan.finished is not None:
         return _finished(plan.finished, run_dir, rank)
 
@@ -227,7 +250,7 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     runner.checkpoint_infos["config"] = c   # what resume=auto matches a relaunch against
     start, resumed_from = 0, None
     if plan.checkpoint:
-        start = runner.resume(run_dir)
+        start = runner.resume(run_dir, plan.path)
         resumed_from = start - 1
     total = int(agent["max_iterations"])
     iterations, stopped = max(total, start), None
@@ -239,11 +262,11 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
                               length=int(c["video_length"]), steps_per_iteration=int(agent["num_steps_per_env"]),
                               start_iteration=start, render=c["render"], writer=lambda: runner.logger.writer)
         ienv.step_hooks.append(video)
-    if agent.get("max_minutes") is not None:  # wall-clock budget for the learning iterations
+    if agent["max_minutes"] is not None:  # wall-clock budget for the learning iterations
         runner.logger.deadline = time.time() + 60.0 * float(agent["max_minutes"])
     if total - start > 0:
         try:
-            runner.learn(total - start, init_at_random_ep_len=bool(agent.get("init_at_random_ep_len", False)) and start == 0)
+            runner.learn(total - start, init_at_random_ep_len=bool(agent["init_at_random_ep_len"]) and start == 0)
         except TimeBudgetReached as e:  # a clean early end: final checkpoint as rsl-rl's own would be
             iterations, stopped = e.iteration + 1, f"agent.max_minutes={agent['max_minutes']}"
             _final_checkpoint(runner, run_dir, e.iteration)
@@ -270,10 +293,10 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     if video is not None:   # a clip cut short by the end of training is still written
         ienv.step_hooks.remove(video)
         video.flush()
-    ev = c.get("eval", {}) or {}
+    ev = c["eval"]
     arrays, eval_summary = (None, None)
-    if int(ev.get("steps", 0)) > 0:
-        arrays, eval_summary = evaluate(runner, ienv, tracking, int(ev["steps"]), int(ev.get("worlds", 2)))
+    if int(ev["steps"]) > 0:
+        arrays, eval_summary = evaluate(runner, ienv, tracking, int(ev["steps"]), int(ev["worlds"]))
     actor = runner.alg.get_policy()
     metadata = policy_metadata(env, runner.cfg["obs_groups"]["actor"])
     onnx_path = export_actor_onnx(actor, run_dir / "policy.onnx", metadata=metadata)

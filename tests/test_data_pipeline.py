@@ -232,7 +232,7 @@ def test_camera_by_serial_matches_master(human_motion_artifact, tmp_path):
 
 
 @pytest.mark.parametrize("override, message", [
-    ("preprocess.long_gap=drop", r"preprocess.long_gap='drop': expected one of \('split', 'skip'\)"),
+    ("preprocess.long_gap=drop", r"preprocess.long_gap='drop': expected one of split, skip"),
     ("preprocess.split.by=day", r"preprocess.split.by='day'"),
     ("source.root=null", r"source.root: set it to the DexYCB release folder"),
 ])

@@ -46,6 +46,8 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
+from trackrl import checksums
+from trackrl.checksums import CONTENT_RECORD, IDENTITY_FIELDS, ContentHash
 from trackrl.errors import ArtifactError, ConfigError
 
 _MAGIC = b"\x89MCAP0\r\n"
@@ -115,14 +117,22 @@ class ArtifactWriter:
             "upstream": upstream or {}, "key": key, "git_rev": git_revision(),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         }
-        self._w.add_metadata("trackrl", {k: json.dumps(v, default=str) for k, v in meta.items()})
+        record = {k: json.dumps(v, default=str) for k, v in meta.items()}
+        self._w.add_metadata("trackrl", record)
+        # the content digest (trackrl.checksums): git_rev and created are not part of what was made
+        self._content = ContentHash({k: json.loads(record[k]) for k in IDENTITY_FIELDS})
+        self.digest: str | None = None   # set by commit()
         self._done = False
 
     # -- messages -----------------------------------------------------------------------------
-    def write(self, topic: str, obj: dict, *, schema: dict, log_time_ns: int | None = None) -> None:
+    def write(self, topic: str, obj: dict, *, schema: dict, log_time_ns: int | None = None,
+              volatile: bool = False) -> None:
         """A JSON message on ``topic``; ``schema`` (the channel's JSON Schema) is registered with the
-        channel's first message (later messages on the topic must fit the same schema)."""
+        channel's first message (later messages on the topic must fit the same schema). ``volatile``
+        (given with the topic's first message): the topic carries timings, so it is checked but not
+        part of the content digest (:mod:`trackrl.checksums`)."""
         if topic not in self._json_channels:
+            self._declare(topic, volatile)
             if not schema.get("properties") and schema.get("type") == "object":
                 raise ArtifactError(f"{self.path}: topic {topic}: a JSON channel needs a schema that "
                                     f"names its fields, not a bare {{'type': 'object'}}")
@@ -134,12 +144,15 @@ class ArtifactWriter:
         self._add(topic, self._json_channels[topic], json.dumps(obj, default=_json_default).encode(),
                   log_time_ns)
 
-    def write_proto(self, topic: str, message: Any, *, log_time_ns: int | None = None) -> None:
-        """A protobuf message (e.g. ``foxglove.SceneUpdate``) on ``topic``."""
+    def write_proto(self, topic: str, message: Any, *, log_time_ns: int | None = None,
+                    volatile: bool = False) -> None:
+        """A protobuf message (e.g. ``foxglove.SceneUpdate``) on ``topic`` (``volatile``: see :meth:`write`;
+        a Foxglove scene stamped with its log time is volatile)."""
         from mcap_protobuf.schema import register_schema
 
         name = type(message).DESCRIPTOR.full_name
         if topic not in self._proto_channels:
+            self._declare(topic, volatile)
             sid = register_schema(self._w, type(message))
             cid = self._w.register_channel(topic=topic, message_encoding="protobuf", schema_id=sid)
             self._proto_channels[topic] = (cid, name)
@@ -147,6 +160,10 @@ class ArtifactWriter:
         if registered != name:
             raise ArtifactError(f"{self.path}: topic {topic} carries {registered}, not {name}")
         self._add(topic, cid, message.SerializeToString(), log_time_ns)
+
+    def _declare(self, topic: str, volatile: bool) -> None:
+        if volatile:
+            self._content.volatile_topics.add(topic)
 
     def timeline(self) -> int:
         """The wall-clock time (ns) a replay written now starts at: now, or after the last message."""
@@ -161,6 +178,7 @@ class ArtifactWriter:
                 raise ArtifactError(f"{self.path}: topic {topic}: log time {t} ns is before the previous "
                                     f"message's ({self._last_ns} ns); log times must not decrease")
         self._last_ns = t
+        self._content.message(topic, data)
         self._w.add_message(channel_id=channel_id, log_time=t, publish_time=t, data=data,
                             sequence=self._seq)
         self._seq += 1
@@ -168,6 +186,7 @@ class ArtifactWriter:
     # -- attachments --------------------------------------------------------------------------
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream") -> None:
         now = time.time_ns()
+        self._content.attachment(name, media_type, data)
         self._w.add_attachment(create_time=now, log_time=now, name=name, media_type=media_type,
                                data=data)
 
@@ -185,6 +204,9 @@ class ArtifactWriter:
 
     # -- commit / abort -----------------------------------------------------------------------
     def commit(self) -> Path:
+        record = self._content.record()
+        self._w.add_metadata(CONTENT_RECORD, record)
+        self.digest = record["digest"]
         self._w.finish()
         self._fh.flush()
         os.fsync(self._fh.fileno())
@@ -236,7 +258,7 @@ class Artifact:
     """
 
     def __init__(self, path: str | os.PathLike, *, stage: str | None = None,
-                 schema_version: int | None = None):
+                 schema_version: int | None = None, verify: bool = True):
         self.path = Path(path)
         if not self.path.is_file():
             raise ArtifactError(f"{self.path}: artifact not found")
@@ -256,12 +278,18 @@ class Artifact:
                 if reader.get_summary() is None:
                     raise ArtifactError(f"{self.path}: MCAP file has no summary section")
                 raw = {m.name: m.metadata for m in reader.iter_metadata()}
+                self._content = raw.get(CONTENT_RECORD)
+                problem = None if self._content is None or not verify else checksums.verify(
+                    self.path, {k: json.loads(raw["trackrl"][k]) for k in IDENTITY_FIELDS}, self._content,
+                    self._reader)
         except ArtifactError:
             raise
         except Exception as e:  # mcap raises several exception types for corrupt files
             raise ArtifactError(f"{self.path}: corrupt MCAP file ({type(e).__name__}: {e})") from e
         if "trackrl" not in raw:
             raise ArtifactError(f"{self.path}: no 'trackrl' metadata record: not a trackrl artifact")
+        if problem:
+            raise ArtifactError(f"{self.path}: corrupt artifact: {problem} (the file changed after it was written)")
         try:
             m = {k: json.loads(v) for k, v in raw["trackrl"].items()}
             self.meta = ArtifactMeta(**{f: m[f] for f in ArtifactMeta.__dataclass_fields__})
@@ -283,8 +311,10 @@ class Artifact:
 
     @property
     def digest(self) -> str:
+        """The content digest (:mod:`trackrl.checksums`: equal for identical rebuilds); the file's
+        sha256 for an artifact written before content digests existed."""
         if self._digest is None:
-            self._digest = file_digest(self.path)
+            self._digest = self._content["digest"] if self._content else file_digest(self.path)
         return self._digest
 
     def topics(self) -> dict[str, int]:

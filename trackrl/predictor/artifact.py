@@ -62,7 +62,8 @@ def write_predictor(path: Path, pcfg: dict, model: Predictor, *, fps: float, key
         w.attach_torch("model.pt", {"model_config": cpu.cfg.to_dict(), "state_dict": cpu.state_dict()})
         w.attach_arrays("normalization.npz", cpu.normalization())
         w.write("/predictor/model_config", cpu.cfg.to_dict(), schema=MODEL_CONFIG_SCHEMA)
-        w.write("/predictor/metrics", {"eval": metrics, "timing": timing, "table": table}, schema=METRICS_SCHEMA)
+        w.write("/predictor/metrics", {"eval": metrics, "timing": timing, "table": table}, schema=METRICS_SCHEMA,
+                volatile=True)   # its timing (seconds, steps/s) differs between identical trainings
         for h in history:
             w.write("/predictor/train_log", h, schema=TRAIN_LOG_SCHEMA)
         _write_rollouts(w, viz, fps)
@@ -83,7 +84,7 @@ def _write_rollouts(w: ArtifactWriter, viz, fps: float) -> None:
                           foxglove.scene_update(t_ns, ents, sphere_size=0.006, frame_id="table",
                                                 sizes={"true_fingertips": 0.015,
                                                        "predicted_fingertips": 0.012},
-                                                delete_all=(t == 0)), log_time_ns=t_ns)
+                                                delete_all=(t == 0)), log_time_ns=t_ns, volatile=True)
             frame += 1
         frame += int(fps)
 

@@ -18,7 +18,9 @@ from trackrl.artifacts import Artifact, artifacts_dir, cached
 from trackrl.devices import resolve_device
 from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, stage_key, write_predictor
 from trackrl.predictor.data import load_motion, open_motion
+from trackrl.config_schema import STAGE2
 from trackrl.stage import setup_torch, to_dict
+from trackrl.validation import validate
 
 PLOT_NAME = "predictor_eval.png"
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -30,6 +32,7 @@ def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_d
     cache or built (``data_pipeline.human_motion_artifact``) unless ``motion`` is given, then
     stage 2 from its cache or trained now (``cfg.force`` retrains; ``cfg.resume`` continues from
     the key's checkpoint)."""
+    validate(cfg, STAGE2)   # every bad value refused before stage 1 or 2 does any work
     if motion is None:
         motion = human_motion_artifact(cfg)
     motion = open_motion(motion)
@@ -61,7 +64,7 @@ def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: st
     metrics = evaluate(model, data_dev, pcfg["eval"], timing["window"])
     table = format_table(metrics)
     log(table)
-    viz = viz_sequences(model, data_dev, int(pcfg["eval"].get("viz_sequences", 3)))
+    viz = viz_sequences(model, data_dev, int(pcfg["eval"]["viz_sequences"]))
     write_predictor(path, pcfg, model, fps=data.fps, key=key, motion_digest=motion_digest, metrics=metrics,
                     timing=timing, table=table, history=history, viz=viz)
     plot(metrics, path.parent / PLOT_NAME, title=f"Π_h ({pcfg['model']['layers']} layers, "

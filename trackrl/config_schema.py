@@ -1,0 +1,186 @@
+"""The typed schema of every config group: one table of (key path, type, range or choices) per group.
+
+:func:`trackrl.validation.validate` checks a composed config against these tables before a stage does
+any work, so a bad value is one line naming the key, the value and what is allowed (not a traceback
+minutes later). The defaults themselves live in the yaml files under ``conf/``; this module only says
+what a value may be. A path segment ``*`` matches every key of a mapping (e.g. every reward term).
+
+Rule kinds: ``int``, ``float`` (an int is accepted), ``bool``, ``str``, ``choice`` (one of
+``choices``), ``ints``/``floats`` (a list of those, ``length`` if fixed). ``lo``/``hi`` bound a value
+(or every list element); ``lo_open`` makes ``lo`` exclusive. ``null`` allows None; ``required=False``
+lets the key be absent (a key that only some presets of the group define).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Rule:
+    path: str
+    kind: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple = ()
+    length: int | None = None
+    null: bool = False
+    required: bool = True
+
+
+def I(path, lo=None, hi=None, **kw) -> Rule:  # noqa: E743  (short names keep the tables readable)
+    return Rule(path, "int", lo, hi, **kw)
+
+
+def F(path, lo=None, hi=None, **kw) -> Rule:
+    return Rule(path, "float", lo, hi, **kw)
+
+
+def Pos(path, **kw) -> Rule:
+    """A float > 0."""
+    return Rule(path, "float", 0.0, None, lo_open=True, **kw)
+
+
+def B(path, **kw) -> Rule:
+    return Rule(path, "bool", **kw)
+
+
+def S(path, **kw) -> Rule:
+    return Rule(path, "str", **kw)
+
+
+def C(path, *choices, **kw) -> Rule:
+    return Rule(path, "choice", choices=choices, **kw)
+
+
+def Is(path, lo=None, hi=None, length=None, **kw) -> Rule:
+    return Rule(path, "ints", lo, hi, length=length, **kw)
+
+
+def Fs(path, lo=None, hi=None, length=None, **kw) -> Rule:
+    return Rule(path, "floats", lo, hi, length=length, **kw)
+
+
+OPT = {"required": False}
+
+RUN = [  # conf/run.yaml's own keys (stage 3)
+    S("device"), I("seed", 0), I("num_envs", 1), I("episode_length", 1), C("resume", "auto", True, False),
+    B("profile"), I("eval.steps", 0), I("eval.worlds", 1), B("video"), I("video_interval", 1),
+    I("video_length", 1), B("force"), B("progress"),
+]
+STAGE = [S("artifacts_dir")]                       # every stage: where the artifacts go
+PREDICTOR_TRAIN = [S("device"), B("force"), B("resume"), B("progress")]   # conf/predictor_train.yaml's own keys
+DATA_PIPELINE = [B("force"), B("strict")]                    # conf/data_pipeline.yaml's own keys
+
+_MODEL = ["actor", "critic"]
+AGENT = [
+    I("agent.num_steps_per_env", 1), I("agent.max_iterations", 1), Pos("agent.max_minutes", null=True),
+    I("agent.save_interval", 1), B("agent.check_for_nan"), B("agent.init_at_random_ep_len"),
+    I("agent.minibatch_size", 1), S("agent.logger"),
+    *[r for m in _MODEL for r in (
+        S(f"agent.{m}.class_name"), Is(f"agent.{m}.hidden_dims", 1), S(f"agent.{m}.activation"),
+        B(f"agent.{m}.obs_normalization"), I(f"agent.{m}.num_points", 1), Is(f"agent.{m}.pointnet_dims", 1))],
+    Pos("agent.actor.distribution_cfg.init_std"), C("agent.actor.distribution_cfg.std_type", "scalar", "log"),
+    B("agent.critic.value_normalization", **OPT),
+    S("agent.algorithm.class_name"), Pos("agent.algorithm.learning_rate"),
+    C("agent.algorithm.schedule", "adaptive", "fixed"), Pos("agent.algorithm.desired_kl", null=True),
+    Pos("agent.algorithm.max_learning_rate", **OPT), F("agent.algorithm.min_learning_rate", 0.0, **OPT),
+    I("agent.algorithm.num_learning_epochs", 1), Pos("agent.algorithm.clip_param"),
+    B("agent.algorithm.use_clipped_value_loss"), F("agent.algorithm.gamma", 0.0, 1.0),
+    F("agent.algorithm.lam", 0.0, 1.0), F("agent.algorithm.value_loss_coef", 0.0),
+    F("agent.algorithm.entropy_coef", 0.0), Pos("agent.algorithm.max_grad_norm"),
+    C("agent.algorithm.optimizer", "adam", "adamw", "sgd", "rmsprop"),
+    B("agent.algorithm.normalize_advantage_per_mini_batch"), F("agent.algorithm.bounds_loss_coef", 0.0, **OPT),
+    B("agent.algorithm.use_mixed_precision", **OPT),
+]
+
+_TERMS = ("dense_terms", "task_terms")
+TASK = [
+    S("task.name"), S("task.module"), I("task.num_points", 1), I("task.cloud_seed", 0),
+    Fs("task.table_half", 0.0, length=2, lo_open=True), Pos("task.hold_seconds"),
+    Fs("task.spawn_low", length=2, **OPT), Fs("task.spawn_high", length=2, **OPT),
+    Fs("task.yaw_range", length=2, **OPT), C("task.collision", "hull", "box", **OPT),
+    I("task.hull_max_vertices", 4, **OPT), F("task.goal_height", 0.0, **OPT),
+    Pos("task.success_tolerance", **OPT), F("task.lift_height", 0.0, **OPT),
+    F("task.randomize.arm_noise", 0.0, **OPT), Fs("task.randomize.friction_scale", 0.0, length=2, lo_open=True, **OPT),
+    Fs("task.randomize.mass_scale", 0.0, length=2, lo_open=True, **OPT),
+    *[r for g in _TERMS for r in (S(f"task.{g}.*.func"), F(f"task.{g}.*.weight"))],
+]
+
+_FRICTION = [Fs(f"sim.contact.{k}.friction", 0.0, length=3) for k in ("hand", "arm", "object", "world")]
+SIM = [
+    Pos("sim.dt"), I("sim.decimation", 1), C("sim.integrator", "euler", "rk4", "implicit", "implicitfast"),
+    C("sim.cone", "pyramidal", "elliptic"), C("sim.solver", "cg", "newton"), I("sim.iterations", 1),
+    I("sim.ls_iterations", 1), Fs("sim.gravity", length=3), Fs("sim.solref", length=2),
+    Fs("sim.solimp", length=5), *_FRICTION, I("sim.contact.*.condim", 1, 6), I("sim.contact.*.priority"),
+    Fs("sim.coupling_solref", length=2), Fs("sim.coupling_solimp", length=5),
+    Fs("sim.limit_solref", length=2), Fs("sim.limit_solimp", length=5),
+    I("sim.nconmax", 1), I("sim.njmax", 1), B("sim.capture"),
+]
+
+ROBOT = [
+    C("robot.name", "allegro", "xhand", "svh", "custom"), Pos("robot.arm_speed"), Pos("robot.max_lr"),
+    S("robot.palm_body"), Fs("robot.base_pos", length=3, **OPT), Fs("robot.base_quat", length=4, **OPT),
+    Fs("robot.home_arm", length=7, **OPT), F("robot.hand_gains.*", 0.0, **OPT), B("robot.coupled", **OPT),
+    S("robot.mjcf", **OPT),
+]
+
+_TRACK = "reward.terms.track"
+REWARD = [
+    S("reward.method"), Pos("reward.scale"), F("reward.task_weight", 0.0, **OPT),
+    S("reward.terms.*.func"), F("reward.terms.*.weight"),
+    S("reward.task_terms.*.func", **OPT), F("reward.task_terms.*.weight", **OPT),
+    F(f"{_TRACK}.weight", 0.0, **OPT), C(f"{_TRACK}.params.norm", "l2sq", "l1mean", **OPT),
+    Pos(f"{_TRACK}.params.scale", **OPT), C(f"{_TRACK}.params.dtype", "auto", "float32", "bfloat16", **OPT),
+    S(f"{_TRACK}.params.artifact", null=True, **OPT),
+]
+
+_M, _T, _E, _G = "predictor.model", "predictor.train", "predictor.eval", "predictor.eval.guidance"
+PREDICTOR = [
+    I(f"{_M}.context", 1), I(f"{_M}.layers", 1), I(f"{_M}.heads", 1), I(f"{_M}.hidden", 1),
+    Pos(f"{_M}.mlp_ratio"), Is(f"{_M}.pointnet", 1), I(f"{_M}.max_objects", 1), I(f"{_M}.num_points", 1),
+    I(f"{_M}.vocab", 1), C(f"{_M}.position", "relative", "timestep"), I(f"{_M}.max_timestep", 1),
+    C(f"{_M}.output", "delta", "absolute"),
+    I(f"{_T}.epochs", 1), I(f"{_T}.checkpoint_every", 1), C(f"{_T}.select", "best_val", "last"),
+    I(f"{_T}.patience", 1, null=True), I(f"{_T}.batch_size", 1), I(f"{_T}.window", 2), Pos(f"{_T}.lr"),
+    F(f"{_T}.weight_decay", 0.0), I(f"{_T}.warmup_steps", 0), F(f"{_T}.min_lr_ratio", 0.0, 1.0),
+    Pos(f"{_T}.grad_clip"), C(f"{_T}.loss", "mse", "l1"), F(f"{_T}.input_noise", 0.0),
+    F(f"{_T}.cloud_noise", 0.0), I(f"{_T}.random_distractors", 0), I(f"{_T}.object_subsample", 0, null=True),
+    F(f"{_T}.rotate_z", 0.0), F(f"{_T}.translate_xy", 0.0), B(f"{_T}.bf16"), I(f"{_T}.seed", 0),
+    Is(f"{_E}.horizons", 1), I(f"{_E}.stride", 1), I(f"{_E}.batch_size", 1), I(f"{_E}.viz_sequences", 0),
+    Is(f"{_G}.horizons", 1), Fs(f"{_G}.offsets_mm", 0.0), Fs(f"{_G}.lags", 0.0, 1.0),
+    I(f"{_G}.lift_steps", 1), Pos(f"{_G}.lift_mm"), Pos(f"{_G}.reach_mm"), Pos(f"{_G}.rise_mm"),
+    B(f"{_G}.window"), I(f"{_G}.hold_steps", 0), I(f"{_G}.seed", 0),
+]
+
+PREPROCESS = [
+    Pos("preprocess.fps", null=True), I("preprocess.max_gap", 0), C("preprocess.long_gap", "split", "skip"),
+    I("preprocess.min_frames", 2), C("preprocess.left_hand", "mirror", "skip"), I("preprocess.points_seed", 0),
+    I("preprocess.viz_sequences", 0), C("preprocess.split.by", "subject", "sequence"),
+    F("preprocess.split.val_fraction", 0.0, 0.99), I("preprocess.split.seed", 0),
+]
+
+_GEN = "source.generator"
+SOURCE = [
+    C("source.name", "synthetic", "dexycb"), S("source.root", null=True), Pos("source.fps"),
+    I(f"{_GEN}.seed", 0, **OPT), I(f"{_GEN}.num_sequences", 1, **OPT), I(f"{_GEN}.num_subjects", 1, **OPT),
+    Is(f"{_GEN}.object_ids", 1, 21, null=True, **OPT), I(f"{_GEN}.max_distractors", 0, 3, **OPT),
+    F(f"{_GEN}.left_fraction", 0.0, 1.0, **OPT), F(f"{_GEN}.flipped_tag_fraction", 0.0, 1.0, **OPT),
+    F(f"{_GEN}.gap_probability", 0.0, 1.0, **OPT), F(f"{_GEN}.long_gap_probability", 0.0, 1.0, **OPT),
+    Fs(f"{_GEN}.noise_mm", 0.0, length=2, **OPT), I(f"{_GEN}.label_cameras", 1, **OPT),
+]
+
+SPEED = [B("speed.per_step_checks"), B("speed.pi_h_graph"), B("speed.pi_h_prefetch")]
+RENDER = [I("render.width", 16), I("render.height", 16), I("render.world", 0), I("render.tensorboard_width", 16)]
+
+GROUPS: dict[str, list[Rule]] = {
+    "stage": STAGE, "run": RUN, "predictor_train": PREDICTOR_TRAIN, "data_pipeline": DATA_PIPELINE,
+    "agent": AGENT, "task": TASK, "sim": SIM, "robot": ROBOT, "reward": REWARD, "predictor": PREDICTOR,
+    "preprocess": PREPROCESS, "source": SOURCE, "speed": SPEED, "render": RENDER,
+}
+# the groups each stage's entry point reads (and so validates before any work)
+STAGE1 = ("stage", "data_pipeline", "source", "preprocess")
+STAGE2 = ("stage", "predictor_train", "source", "preprocess", "predictor")
+STAGE3 = ("stage", "run", "source", "preprocess", "predictor", "task", "robot", "sim", "reward", "agent",
+          "speed", "render")

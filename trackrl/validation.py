@@ -1,0 +1,201 @@
+"""``validate(cfg, groups)``: check a composed stage config before any work starts.
+
+Every entry point's plain function calls it right after composing (stage 1:
+:data:`~trackrl.config_schema.STAGE1`, stage 2: ``STAGE2``, stage 3: ``STAGE3``). It checks the
+types and ranges of :mod:`trackrl.config_schema`, refuses NaN/inf in every float of the groups it
+reads, checks what must exist (a DexYCB root, a custom robot's MJCF) and that ``artifacts_dir`` is
+writable (probed with a temporary file), and for stage 3 that the Π_h it would train fits the task
+(label vocabulary, cloud size) -- all before minutes of stage 1-2 work. Every problem found is named
+in one :class:`~trackrl.errors.ConfigError` line: ``key=value: expected ...``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+from trackrl.config_schema import GROUPS, Rule
+from trackrl.errors import ConfigError, DataError
+
+_ABSENT = object()
+_MISSING = "???"
+
+
+def plain(cfg) -> dict:
+    """A resolved plain dict of ``cfg`` (a DictConfig or dict); a broken interpolation is a ConfigError."""
+    if isinstance(cfg, dict):
+        return cfg
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    except OmegaConfBaseException as e:
+        raise ConfigError(f"config does not resolve: {str(e).splitlines()[0]}") from None
+
+
+def _expand(node: Any, parts: list[str], prefix: str) -> Iterator[tuple[str, Any]]:
+    """(dotted path, value) of every key matching ``parts`` (``*``: each key of a mapping)."""
+    if not parts:
+        yield prefix, node
+        return
+    head, rest = parts[0], parts[1:]
+    if not isinstance(node, dict):
+        yield (f"{prefix}.{head}" if prefix else head), _ABSENT
+        return
+    keys = list(node) if head == "*" else [head]
+    for k in keys:
+        yield from _expand(node.get(k, _ABSENT), rest, f"{prefix}.{k}" if prefix else str(k))
+
+
+def _number(v: Any, integer: bool) -> bool:
+    if isinstance(v, bool):
+        return False
+    return isinstance(v, int) if integer else isinstance(v, (int, float))
+
+
+def _bounds(rule: Rule) -> str:
+    lo = "" if rule.lo is None else (f" > {rule.lo:g}" if rule.lo_open else f" >= {rule.lo:g}")
+    hi = "" if rule.hi is None else f" <= {rule.hi:g}"
+    return (lo + ("," if lo and hi else "") + hi) if (lo or hi) else ""
+
+
+def _in_range(v: float, rule: Rule) -> bool:
+    if not math.isfinite(v):
+        return False
+    if rule.lo is not None and (v <= rule.lo if rule.lo_open else v < rule.lo):
+        return False
+    return rule.hi is None or v <= rule.hi
+
+
+def _expected(rule: Rule) -> str:
+    kind = {"int": "an integer", "float": "a finite number", "bool": "true or false", "str": "a string",
+            "ints": "a list of integers", "floats": "a list of finite numbers"}.get(rule.kind)
+    if rule.kind == "choice":
+        text = "one of " + ", ".join(str(c).lower() if isinstance(c, bool) else str(c) for c in rule.choices)
+    else:
+        text = kind + _bounds(rule)
+        if rule.length is not None:
+            text += f" ({rule.length} of them)"
+    return text + (" or null" if rule.null else "")
+
+
+def check_value(rule: Rule, path: str, v: Any) -> str | None:
+    """None if ``v`` fits ``rule``, else the one-line problem."""
+    if v is _ABSENT:
+        return None if not rule.required else f"{path}: missing (expected {_expected(rule)})"
+    if v == _MISSING:
+        return f"{path}: required, give {path}=<value> ({_expected(rule)})"
+    if v is None:
+        return None if rule.null else f"{path}=null: expected {_expected(rule)}"
+    ok = True
+    if rule.kind in ("int", "float"):
+        ok = _number(v, rule.kind == "int") and _in_range(float(v), rule)
+    elif rule.kind in ("ints", "floats"):
+        ok = (isinstance(v, list) and (rule.length is None or len(v) == rule.length)
+              and all(_number(x, rule.kind == "ints") and _in_range(float(x), rule) for x in v))
+    elif rule.kind == "bool":
+        ok = isinstance(v, bool)
+    elif rule.kind == "str":
+        ok = isinstance(v, str) and v != ""
+    elif rule.kind == "choice":
+        ok = any(v is c if isinstance(c, bool) or isinstance(v, bool) else v == c for c in rule.choices)
+    return None if ok else f"{path}={v!r}: expected {_expected(rule)}"
+
+
+def non_finite(node: Any, prefix: str) -> Iterator[str]:
+    """Dotted paths of every NaN/inf float under ``node``."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from non_finite(v, f"{prefix}.{k}" if prefix else str(k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from non_finite(v, f"{prefix}[{i}]")
+    elif isinstance(node, float) and not math.isfinite(node):
+        yield prefix
+
+
+def problems(c: dict, groups: Iterable[str]) -> list[str]:
+    """Every type/range/finiteness problem of the plain config ``c`` in ``groups`` (no side effects)."""
+    found: list[str] = []
+    for group in groups:
+        for rule in GROUPS[group]:
+            for path, v in _expand(c, rule.path.split("."), ""):
+                msg = check_value(rule, path, v)
+                if msg and msg not in found:
+                    found.append(msg)
+        if group in c and isinstance(c[group], dict):   # a NaN reward weight, a NaN anywhere in the group
+            found += [f"{p}={_value_at(c, p)}: NaN/inf is not allowed" for p in non_finite(c[group], group)
+                      if not any(m.startswith(p + "=") for m in found)]
+    return found + _cross_checks(c, set(groups))
+
+
+def _value_at(c: dict, path: str) -> Any:
+    node: Any = c
+    for part in path.replace("[", ".[").split("."):
+        node = node[int(part[1:-1])] if part.startswith("[") else node[part]
+    return node
+
+
+def _cross_checks(c: dict, groups: set[str]) -> list[str]:
+    out = []
+    dev = c.get("device")
+    if groups & {"run", "predictor_train"} and isinstance(dev, str) and not (
+            dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
+        out.append(f"device={dev!r}: expected auto, cpu, cuda or cuda:N")
+    if "run" in groups and _ints(c.get("eval", {}).get("worlds"), c.get("num_envs")):
+        if c["eval"]["worlds"] > c["num_envs"]:
+            out.append(f"eval.worlds={c['eval']['worlds']}: expected <= num_envs ({c['num_envs']})")
+    m = (c.get("predictor") or {}).get("model") or {}
+    if "predictor" in groups and _ints(m.get("hidden"), m.get("heads")) and m["heads"] > 0 and m["hidden"] % m["heads"]:
+        out.append(f"predictor.model.hidden={m['hidden']}: expected a multiple of predictor.model.heads ({m['heads']})")
+    return out
+
+
+def _ints(*vs) -> bool:
+    return all(_number(v, True) for v in vs)
+
+
+def check_writable(folder: str | os.PathLike, key: str) -> None:
+    """Create ``folder`` if needed and write (then delete) a temporary file in it."""
+    path = Path(folder).absolute()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".trackrl-probe-"):
+            pass
+    except OSError as e:
+        raise ConfigError(f"{key}={str(folder)!r}: not a writable folder ({e.strerror or e})") from None
+
+
+def check_inputs(c: dict, groups: set[str]) -> None:
+    """What must exist on disk: the DexYCB root, a custom robot's MJCF file."""
+    src = c.get("source") or {}
+    if "source" in groups and src.get("name") == "dexycb":
+        root = src.get("root")
+        if not root:
+            raise ConfigError("source.root: set it to the DexYCB release folder (e.g. source.root=/data/dex-ycb)")
+        if not Path(root).is_dir():
+            raise DataError(f"DexYCB root {root} does not exist (expected the raw release folder with "
+                            f"calibration/ and <date>-subject-XX/ folders; set source.root)")
+    robot = c.get("robot") or {}
+    if "robot" in groups and robot.get("name") == "custom" and not Path(str(robot.get("mjcf"))).is_file():
+        raise ConfigError(f"robot.mjcf={robot.get('mjcf')!r}: no such MJCF file")
+
+
+def validate(cfg, groups: Iterable[str], *, probe: bool = True) -> dict:
+    """Check ``cfg`` (see the module docstring); returns the resolved plain dict. ``probe=False`` skips
+    the checks that touch the disk (the writable probe, input files)."""
+    groups = tuple(groups)
+    c = plain(cfg)
+    found = problems(c, groups)
+    if found:
+        more = f" (and {len(found) - 8} more)" if len(found) > 8 else ""
+        raise ConfigError("invalid config: " + "; ".join(found[:8]) + more)
+    if probe:
+        check_inputs(c, set(groups))
+        if "stage" in groups:
+            check_writable(c["artifacts_dir"], "artifacts_dir")
+    return c
