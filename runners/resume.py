@@ -23,7 +23,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from runners.runner import latest_checkpoint
+from runners.runner import newest_loadable_checkpoint
 from trackrl.errors import ArtifactError, ConfigError
 
 FREE_KEYS = ("resume", "force", "progress", "profile")   # how a run is launched, not what it trains
@@ -32,8 +32,9 @@ _MISSING = object()
 
 @dataclass(frozen=True)
 class ResumePlan:
-    checkpoint: bool            # load the newest model_<it>.pt of the run folder
+    checkpoint: bool            # load a model_<it>.pt of the run folder
     finished: Path | None       # this run's run.mcap: nothing left to train
+    path: Path | None = None    # which: the newest one that loads (unloadable newer ones skipped, warned)
 
 
 def comparable(config: dict) -> dict:
@@ -73,10 +74,11 @@ def plan(mode, run_dir: Path, config: dict) -> ResumePlan:
     if mode is False:
         return ResumePlan(checkpoint=False, finished=None)
     if mode is True:
-        if latest_checkpoint(run_dir) is None:
+        found = newest_loadable_checkpoint(run_dir)
+        if found is None:
             raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
                               f"hydra.run.dir to the folder of the run to continue, or resume=false")
-        return ResumePlan(checkpoint=True, finished=None)
+        return ResumePlan(checkpoint=True, finished=None, path=found[0])
     if mode != "auto":
         raise ConfigError(f"resume={mode!r}: expected auto, true or false")
     mine = comparable(config)
@@ -88,19 +90,12 @@ def plan(mode, run_dir: Path, config: dict) -> ResumePlan:
         _refuse_other_config(mine, Artifact(artifact, stage=STAGE, schema_version=SCHEMA_VERSION).meta.config,
                              f"{artifact} (a finished run)")
         return ResumePlan(checkpoint=False, finished=artifact)
-    found = latest_checkpoint(run_dir)
+    found = newest_loadable_checkpoint(run_dir)   # a torn/corrupt newest one: the one before, warned
     if found is None:
         return ResumePlan(checkpoint=False, finished=None)
-    import torch
-
-    path = found[0]
-    try:
-        infos = torch.load(path, map_location="cpu", weights_only=False).get("infos") or {}
-    except Exception as e:  # truncated or not a torch file: say which, not a pickle traceback
-        raise ArtifactError(f"{path}: unreadable checkpoint ({type(e).__name__}: {e}); remove it to "
-                            f"resume from the one before") from None
-    _refuse_other_config(mine, infos.get("config"), str(path))
-    return ResumePlan(checkpoint=True, finished=None)
+    path, _it, saved = found
+    _refuse_other_config(mine, (saved.get("infos") or {}).get("config"), str(path))
+    return ResumePlan(checkpoint=True, finished=None, path=path)
 
 
 def finished_run(artifact: Path) -> dict:

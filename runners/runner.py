@@ -65,16 +65,46 @@ def train_cfg_from(agent: dict, num_envs: int) -> dict:
     return cfg
 
 
-def latest_checkpoint(run_dir: str | os.PathLike) -> tuple[Path, int] | None:
+def checkpoints(run_dir: str | os.PathLike) -> list[tuple[Path, int]]:
+    """Every ``model_<it>.pt`` of ``run_dir``, newest (highest iteration) first."""
     found = []
     for p in glob.glob(os.path.join(str(run_dir), "model_*.pt")):
         m = CHECKPOINT_RE.search(p)
         if m:
             found.append((int(m.group(1)), Path(p)))
-    if not found:
-        return None
-    it, path = max(found)
-    return path, it
+    return [(path, it) for it, path in sorted(found, reverse=True)]
+
+
+def latest_checkpoint(run_dir: str | os.PathLike) -> tuple[Path, int] | None:
+    found = checkpoints(run_dir)
+    return found[0] if found else None
+
+
+def read_checkpoint(path: Path) -> dict:
+    """A checkpoint's saved dict; an unreadable file (truncated, corrupt, not rsl-rl's) raises."""
+    saved = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(saved, dict) or "iter" not in saved:
+        raise ValueError("not an rsl-rl checkpoint (no 'iter')")
+    return saved
+
+
+def newest_loadable_checkpoint(run_dir: str | os.PathLike, log=print) -> tuple[Path, int, dict] | None:
+    """(path, iteration, saved dict) of the newest checkpoint that loads, walking newest to oldest with a
+    warning naming each one skipped; None if there is none. A folder whose checkpoints all fail to load
+    is refused (starting over would overwrite them)."""
+    found = checkpoints(run_dir)
+    skipped = []
+    for path, it in found:
+        try:
+            return path, it, read_checkpoint(path)
+        except Exception as e:   # a torn or corrupt file: the one before it
+            skipped.append(path.name)
+            log(f"[trackrl] warning: skipping unreadable checkpoint {path} ({type(e).__name__}: "
+                f"{str(e).splitlines()[0] if str(e) else ''})")
+    if skipped:
+        raise TrackrlError(f"{run_dir}: none of its checkpoints loads ({', '.join(skipped)}); remove them "
+                           f"or resume=false to start over in this folder")
+    return None
 
 
 class CurveLogger(Logger):
@@ -201,17 +231,22 @@ class TrackrlRunner(OnPolicyRunner):
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = infos
         tmp = f"{path}.{os.getpid()}.tmp"   # not model_<it>.pt: latest_checkpoint() skips it
-        torch.save(saved, tmp)
+        with open(tmp, "wb") as f:
+            torch.save(saved, f)
+            f.flush()
+            os.fsync(f.fileno())         # the data is on disk before the rename makes it the newest
         os.replace(tmp, path)
         self.logger.save_model(path, self.current_learning_iteration)
 
-    def resume(self, run_dir: str | os.PathLike) -> int:
-        """Load the newest checkpoint in ``run_dir``; returns the first iteration still to run."""
-        found = latest_checkpoint(run_dir)
+    def resume(self, run_dir: str | os.PathLike, checkpoint: Path | None = None) -> int:
+        """Load ``checkpoint`` (default: the newest loadable one in ``run_dir``); returns the first
+        iteration still to run."""
+        found = newest_loadable_checkpoint(run_dir) if checkpoint is None else (checkpoint, None, None)
         if found is None:
             raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); "
                               f"set hydra.run.dir to the folder of the run to continue, or resume=false")
-        path, it = found
+        path = Path(found[0])
+        it = found[1] if found[1] is not None else int(CHECKPOINT_RE.search(path.name).group(1))
         try:
             infos = self.load(str(path), map_location=str(self.device)) or {}
         except (RuntimeError, KeyError) as e:

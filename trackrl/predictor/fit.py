@@ -88,26 +88,30 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     # validation loss near epoch 200 of 2000, then rising 7x), so the weights of the best validation
     # check are kept and returned (``select: best_val``); ``patience`` ends training once that many
     # epochs passed without a new best.
-    select = str(tc.get("select", "best_val"))
+    select = str(tc["select"])
     if select not in ("best_val", "last"):
         raise ConfigError(f"predictor.train.select={select!r}; expected best_val or last")
-    patience = tc.get("patience")
+    patience = tc["patience"]
     best = None  # {"epoch", "val_loss", "state"}: the best validation check so far
 
     def out_of_patience(last_epoch: int) -> bool:
         return patience is not None and best is not None and last_epoch - best["epoch"] >= int(patience)
-    if resume and ckpt_path.is_file():
-        ck = torch.load(ckpt_path, map_location=device, weights_only=False)
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optim"])
-        sched.load_state_dict(ck["sched"])
-        epoch, step, history, best = ck["epoch"], ck["step"], ck["history"], ck.get("best")
-        log(f"[predictor] resumed from {ckpt_path}: epoch {epoch}, step {step}")
+    ck, ck_from = load_checkpoint(ckpt_path, device, log) if resume else (None, None)
+    if ck is not None:
+        try:
+            model.load_state_dict(ck["model"])
+            opt.load_state_dict(ck["optim"])
+            sched.load_state_dict(ck["sched"])
+        except (RuntimeError, KeyError, ValueError) as e:
+            raise ConfigError(f"{ck_from}: checkpoint does not fit this predictor config ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0]}); force=true retrains from scratch") from None
+        epoch, step, history, best = ck["epoch"], ck["step"], ck["history"], ck.get("best")  # older ones: none
+        log(f"[predictor] resumed from {ck_from}: epoch {epoch}, step {step}")
     writer = None
     if tb_dir is not None:
         from torch.utils.tensorboard import SummaryWriter
         writer = SummaryWriter(str(tb_dir))
-    autocast = device.type == "cuda" and bool(tc.get("bf16", True))
+    autocast = device.type == "cuda" and bool(tc["bf16"])
     log(f"[predictor] {sum(p.numel() for p in model.parameters()) / 1e6:.2f} M params, "
         f"{windows.shape[0]} windows of {window} steps (receptive field {r}), {spe} steps/epoch, "
         f"{total} steps on {device}")
@@ -117,7 +121,7 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
         bar = tqdm(total=total, initial=step, desc="predictor", dynamic_ncols=True, mininterval=2)
     t0, steps_run = time.perf_counter(), 0
     noise = float(tc["input_noise"])
-    every = max(1, int(tc.get("checkpoint_every", 1)))
+    every = max(1, int(tc["checkpoint_every"]))
     aug = dict(rotate_z=float(tc["rotate_z"]), translate_xy=float(tc["translate_xy"]),
                cloud_noise=float(tc["cloud_noise"]), random_distractors=int(tc["random_distractors"]),
                object_subsample=tc["object_subsample"])
@@ -215,10 +219,39 @@ def validation_loss(model, data, windows, window, r, kind, bs, autocast) -> floa
     return tot / max(n, 1.0)
 
 
+def previous_checkpoint(path: Path) -> Path:
+    """Where the checkpoint before ``path``'s newest one is kept (the fallback if that one is unreadable)."""
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
 def save_checkpoint(path: Path, model, opt, sched, epoch, step, history, best=None) -> None:
-    """Atomic: a kill mid-write leaves the previous checkpoint intact."""
+    """Atomic (temporary file, fsync, rename): a kill mid-write leaves the previous checkpoint intact.
+    The one it replaces is kept as :func:`previous_checkpoint` (a file corrupted later on disk then
+    costs ``checkpoint_every`` epochs, not the whole run)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save({"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
-                "epoch": epoch, "step": step, "history": history, "best": best}, tmp)
+    with open(tmp, "wb") as f:
+        torch.save({"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
+                    "epoch": epoch, "step": step, "history": history, "best": best}, f)
+        f.flush()
+        os.fsync(f.fileno())
+    if path.is_file():
+        os.replace(path, previous_checkpoint(path))
     os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path, device, log=print) -> tuple[dict | None, Path | None]:
+    """The newest loadable of ``path`` and :func:`previous_checkpoint`, with a warning naming each one
+    skipped as unreadable; (None, None) if neither loads (training starts from scratch)."""
+    for candidate in (path, previous_checkpoint(path)):
+        if not candidate.is_file():
+            continue
+        try:
+            ck = torch.load(candidate, map_location=device, weights_only=False)
+            if not isinstance(ck, dict) or not {"model", "optim", "sched", "epoch", "step", "history"} <= set(ck):
+                raise ValueError("not a stage-2 checkpoint")
+            return ck, candidate
+        except Exception as e:  # truncated, corrupt or foreign: the next older one, or from scratch
+            log(f"[predictor] warning: skipping unreadable checkpoint {candidate} ({type(e).__name__}: "
+                f"{str(e).splitlines()[0] if str(e) else ''})")
+    return None, None
