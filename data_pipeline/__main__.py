@@ -1,13 +1,22 @@
 """``python -m data_pipeline [source=dexycb source.root=...] [force=true] [strict=true]``"""
 
+import sys
+
 import hydra
 
 from data_pipeline.build import build_human_motion
-from trackrl.stage import CONF_DIR, user_errors
+from trackrl.stage import CONF_DIR, check_run_dir, user_errors
+
+
+def main() -> None:
+    """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
+    with user_errors():
+        check_run_dir(sys.argv[1:])
+    hydra_main()
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="data_pipeline", version_base="1.3")
-def main(cfg) -> None:
+def hydra_main(cfg) -> None:
     with user_errors():
         build_human_motion(cfg)
 

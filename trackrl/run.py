@@ -3,7 +3,7 @@
     python -m trackrl.run                                   # grasp_lift x allegro, reward=ours
     python -m trackrl.run scale=demo                        # the embedded CPU demo (few worlds/iterations)
     python -m trackrl.run scale=gpu device=cuda reward=dense
-    python -m trackrl.run hydra.run.dir=<run folder>                    # continue a stopped run (resume: auto)
+    python -m trackrl.run hydra.run.dir=<run folder>                    # continue a stopped run with its saved config
     python -m trackrl.run -m reward=ours,dense,task seed=0,1,2          # one folder per job
     python -m trackrl.run scale=demo video=true video_interval=10      # + videos/iter_<it>.mp4, TensorBoard
     torchrun --nproc_per_node=2 -m trackrl.run device=cuda scale=gpu    # 2 GPUs (runners.distributed)
@@ -27,8 +27,19 @@ import runners.distributed  # noqa: F401,E402  (registers the ${launch_time:} re
 from trackrl import preempt  # noqa: E402
 
 
+def main() -> None:
+    """Restore a relaunched run's saved config (or refuse the relaunch) before Hydra writes anything."""
+    import sys
+
+    from runners.relaunch import restore_run_overrides
+
+    with user_errors():
+        sys.argv[1:] = restore_run_overrides(sys.argv[1:])
+    hydra_main()
+
+
 @hydra.main(config_path=str(CONF_DIR), config_name="run", version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
 
     from runners.train import train

@@ -68,3 +68,14 @@ def user_errors() -> Iterator[None]:
     except TrackrlError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+
+
+def check_run_dir(args: Sequence[str]) -> None:
+    """A ``hydra.run.dir=<folder>`` among the command-line arguments must be a writable folder (made
+    if missing): Hydra itself would stop on it with a traceback."""
+    from trackrl.validation import check_writable
+
+    for a in args:
+        key, _, value = a.partition("=")
+        if key.lstrip("+") == "hydra.run.dir" and value:
+            check_writable(value, "hydra.run.dir")

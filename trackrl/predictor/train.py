@@ -12,16 +12,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import sys
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 
 from trackrl import preempt
 from trackrl.predictor.build import predictor_artifact
-from trackrl.stage import CONF_DIR, user_errors
+from trackrl.stage import CONF_DIR, check_run_dir, user_errors
+
+
+def main() -> None:
+    """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
+    with user_errors():
+        check_run_dir(sys.argv[1:])
+    hydra_main()
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="predictor_train", version_base="1.3")
-def main(cfg) -> None:
+def hydra_main(cfg) -> None:
     with preempt.stop_on_signals(), user_errors():
         predictor_artifact(cfg, tb_dir=Path(HydraConfig.get().runtime.output_dir) / "tensorboard")
 

@@ -1,0 +1,111 @@
+"""``python -m trackrl.run hydra.run.dir=<run folder> [overrides]``: continue a run with its own config.
+
+Hydra composes a relaunch from the defaults plus what is typed now, so a ``scale=demo`` run launched
+again with only ``hydra.run.dir=<folder>`` would come back with the paper-size Π_h and 64 worlds. And
+Hydra writes the folder's ``.hydra/`` record (config, overrides) before the job starts, so a relaunch
+refused inside the job would already have replaced the run's record with the refused config.
+
+:func:`restore_run_overrides` runs before Hydra does: when ``hydra.run.dir`` names a folder that holds
+a run's ``.hydra/config.yaml``, the run's saved overrides (``.hydra/overrides.yaml``) are put in front
+of the new ones, the result is composed and compared with the saved config. Keys that differ
+(except :data:`runners.resume.FREE_KEYS`, which do not change what is trained) are refused, listed
+with both values, before anything is written; ``resume=true`` accepts them (continue the checkpoint
+with the new values, e.g. a higher ``agent.max_iterations``) and ``resume=false`` starts over in the
+folder with the config as typed. The combined config is validated here too
+(:func:`trackrl.validation.validate`), so a bad value never reaches Hydra's record either.
+Multirun (``-m``) and Hydra's own flags (``--help``, ``--cfg``...) are left to Hydra.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from runners.resume import FREE_KEYS, comparable, differences
+from trackrl.errors import ConfigError
+
+RUN_DIR_KEYS = ("hydra.run.dir", "+hydra.run.dir", "++hydra.run.dir")
+
+
+def override_key(override: str) -> str:
+    """``'+a.b=1'`` -> ``'a.b'`` (Hydra's override grammar: optional ``+``/``++``/``~`` prefix)."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def _value(overrides: list[str], key: str) -> str | None:
+    found = [o.split("=", 1)[1] for o in overrides if "=" in o and override_key(o) == key]
+    return found[-1] if found else None
+
+
+def _resolved(cfg) -> dict:
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    except OmegaConfBaseException:   # e.g. an env variable gone: compare the interpolations as written
+        return OmegaConf.to_container(cfg, resolve=False)  # type: ignore[return-value]
+
+
+def _show(v) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _get(d, dotted: str):
+    for part in dotted.split("."):
+        if not isinstance(d, dict) or part not in d:
+            return "<absent>"
+        d = d[part]
+    return d
+
+
+def restore_run_overrides(args: list[str], log=print) -> list[str]:
+    """The command-line arguments to hand to Hydra (see the module docstring); raises ConfigError for
+    a refused relaunch, before anything is written."""
+    if any(a.startswith("-") for a in args):
+        return args
+    run_dir = next((a.split("=", 1)[1] for a in args if override_key(a) == "hydra.run.dir"), None)
+    if run_dir is None:
+        return args
+    from trackrl.stage import check_run_dir
+
+    check_run_dir(args)                          # Hydra would fail on an unwritable one with a traceback
+    record = Path(run_dir) / ".hydra"
+    if not (record / "config.yaml").is_file():
+        return args                                  # a new folder: an ordinary launch
+    mode = _value(args, "resume")
+    if mode is not None and mode.lower() == "false":
+        return args                                  # start over in this folder, with the config as typed
+    from omegaconf import OmegaConf
+
+    from trackrl.config_schema import STAGE3
+    from trackrl.stage import compose
+    from trackrl.validation import validate
+
+    saved_overrides = []
+    if (record / "overrides.yaml").is_file():
+        saved_overrides = [str(o) for o in OmegaConf.load(record / "overrides.yaml")]
+    typed = [a for a in args if not override_key(a).startswith("hydra.")]
+    typed_keys = {override_key(a) for a in typed}
+    combined = [o for o in saved_overrides if override_key(o) not in typed_keys
+                and not override_key(o).startswith("hydra.")] + typed
+    try:
+        composed = compose("run", combined)
+    except Exception as e:  # Hydra's own refusal (an unknown group or key): one line
+        raise ConfigError(f"cannot relaunch {run_dir}: {str(e).splitlines()[0]}") from None
+    saved = comparable(_resolved(OmegaConf.load(record / "config.yaml")))
+    changed = differences(comparable(_resolved(composed)), saved)
+    changed = [k for k in changed if k.split(".")[0] not in FREE_KEYS]
+    if changed and not (mode is not None and mode.lower() == "true"):
+        mine = _resolved(composed)
+        listed = "; ".join(f"{k}: run {_show(_get(saved, k))}, now {_show(_get(mine, k))}" for k in changed[:8])
+        more = f" (and {len(changed) - 8} more)" if len(changed) > 8 else ""
+        raise ConfigError(f"relaunch of {run_dir} refused: {len(changed)} key(s) differ from the run's saved "
+                          f"config (.hydra/config.yaml): {listed}{more}; resume=true continues the run with "
+                          f"the new values, resume=false starts over in this folder, or choose another "
+                          f"hydra.run.dir. Nothing was written")
+    validate(composed, STAGE3, probe=False)
+    restored = [o for o in combined if o not in typed]
+    if restored:
+        log(f"[trackrl] {run_dir}: the run's saved config is restored ({' '.join(restored)})")
+    return combined + [a for a in args if override_key(a).startswith("hydra.")]
