@@ -78,33 +78,33 @@ def build_human_motion(cfg) -> Artifact:
 
 def _check(source: dict, pre: dict) -> None:
     for k, ok in CHOICES.items():
-        if pre.get(k) not in ok:
-            raise ConfigError(f"preprocess.{k}={pre.get(k)!r}: expected one of {ok}")
+        if pre[k] not in ok:
+            raise ConfigError(f"preprocess.{k}={pre[k]!r}: expected one of {ok}")
     if pre["split"]["by"] not in ("subject", "sequence"):
         raise ConfigError(f"preprocess.split.by={pre['split']['by']!r}: expected subject|sequence")
     if not 0 <= float(pre["split"]["val_fraction"]) < 1:
         raise ConfigError("preprocess.split.val_fraction must be in [0, 1)")
-    if pre.get("fps") is not None and float(pre["fps"]) <= 0 or float(source["fps"]) <= 0:
+    if pre["fps"] is not None and float(pre["fps"]) <= 0 or float(source["fps"]) <= 0:
         raise ConfigError("preprocess.fps and source.fps must be > 0")
 
 
 def _data_root(source: dict, regenerate: bool) -> tuple[Path, float]:
-    if source.get("name") == "synthetic":
+    if source["name"] == "synthetic":
         from data_pipeline.synthetic import ensure_dataset
 
         return ensure_dataset(source, force=regenerate)
-    if source.get("name") == "dexycb":
-        if not source.get("root"):
+    if source["name"] == "dexycb":
+        if not source["root"]:
             raise ConfigError("source.root: set it to the DexYCB release folder "
                               "(e.g. source.root=/data/dex-ycb)")
         return Path(source["root"]), 0.0
-    raise ConfigError(f"source.name={source.get('name')!r}: expected 'synthetic' or 'dexycb'")
+    raise ConfigError(f"source.name={source['name']!r}: expected 'synthetic' or 'dexycb'")
 
 
 def read_clips(root: Path, source: dict, pre: dict, strict: bool):
     """All clips of the dataset plus (number read, skipped-by-reason counts, flipped sequences)."""
     seq_dirs = find_sequences(root)
-    camera = source.get("camera")
+    camera = source["camera"]
     reader = DexYCBReader(root, camera=None if camera in (None, "master") else camera)
     clips: list[Clip] = []
     skipped: collections.Counter = collections.Counter()
@@ -143,7 +143,7 @@ def write_human_motion(path: Path, source: dict, pre: dict, *, key: str, strict:
     root, gen_s = _data_root(source, regenerate)
     t0 = time.perf_counter()
     clips, n_read, skipped, flipped = read_clips(root, source, pre, strict)
-    fps = float(pre.get("fps") or source["fps"])
+    fps = float(pre["fps"] or source["fps"])
     splits = assign_splits(clips, pre["split"])
     ids = sorted({int(i) for c in clips for i in c.object_ids})
     models = root / "models"

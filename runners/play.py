@@ -78,7 +78,7 @@ def with_task_terms(c: dict) -> dict:
 
 
 def _checkpoint(run_dir: Path, given) -> Path:
-    from runners.runner import latest_checkpoint
+    from runners.runner import newest_loadable_checkpoint
 
     if given:
         path = Path(str(given))
@@ -86,7 +86,7 @@ def _checkpoint(run_dir: Path, given) -> Path:
         if not path.is_file():
             raise ConfigError(f"checkpoint={given}: no such file (looked in {run_dir} too)")
         return path
-    found = latest_checkpoint(run_dir)
+    found = newest_loadable_checkpoint(run_dir)   # a torn newest one: the one before, with a warning
     if found is None:
         raise ConfigError(f"run={run_dir}: no model_<it>.pt checkpoint there (pass checkpoint=<file>)")
     return found[0]

@@ -6,13 +6,16 @@ time limit (:mod:`trackrl.preempt`), or a sweep launched again with ``hydra.swee
 
 * ``run.mcap`` of the same config: the run is finished; it is not trained again (``train()``
   returns the finished run's numbers);
-* checkpoints ``model_<it>.pt`` written with the same config: continue from the newest;
+* checkpoints ``model_<it>.pt`` written with the same config: continue from the newest that loads
+  (a torn or corrupt newer one is skipped with a warning naming it; if none loads, the folder is
+  refused rather than overwritten);
 * neither: start at iteration 0.
 
 "The same config" is the resolved run config except :data:`FREE_KEYS`, which do not change what is
 trained; checkpoints carry the config they were written with in ``infos["config"]``. A folder
 holding a run of another config is refused with the keys that differ, before any work starts.
-``resume: true`` continues the newest checkpoint whatever config wrote it (e.g. to raise
+A relaunch in the folder gets the run's saved config back before Hydra starts
+(:mod:`runners.relaunch`). ``resume: true`` continues the newest checkpoint whatever config wrote it (e.g. to raise
 ``agent.max_iterations`` of a finished run) and refuses a folder without one; ``false`` starts at 0.
 """
 

@@ -12,7 +12,7 @@ Pieces (all rsl-rl mechanisms, no fork of PPO or of the runner loop):
   ``profile=true``, the share of step time spent in Π_h.
 
 Resume (``resume=true``, or ``auto`` when they are this config's: :mod:`runners.resume`) loads the
-newest ``model_<it>.pt`` in the run folder (written atomically; actor, critic with
+newest loadable ``model_<it>.pt`` in the run folder (written atomically; actor, critic with
 their observation normalisers, optimiser, learning rate, curves, RNG) and runs iterations
 ``it+1 .. max_iterations-1``, so an interrupted run ends with the same iteration count as a straight
 one. rsl-rl's own ``learn`` would restart at ``it`` (repeating it); we set the counter to ``it+1``.

@@ -122,8 +122,9 @@ def predictor_of(c: dict, reward: dict) -> Artifact | None:
 
 def check_predictor_config(c: dict) -> None:
     """Refuse, before stage 2 trains it, a Π_h config that cannot serve the task: its label vocabulary
-    must be the task's (:data:`trackrl.objects.NUM_LABELS`) and its cloud size the task's
-    ``num_points`` (:func:`runners.tracking.check_predictor_fits` checks a trained one the same way)."""
+    must be the task's (:data:`trackrl.objects.NUM_LABELS`), its cloud size the task's ``num_points``
+    and its object slots at least the task's objects (:func:`runners.tracking.check_predictor_fits`
+    checks a trained one the same way)."""
     found = tracking_terms(c["reward"])
     if not found or any((c["reward"][g][n].get("params") or {}).get("artifact") for g, n in found):
         return   # no tracking term, or an explicit artifact: checked when the term loads it
@@ -135,6 +136,12 @@ def check_predictor_config(c: dict) -> None:
     if int(model["num_points"]) != int(c["task"]["num_points"]):
         bad.append(f"predictor.model.num_points={model['num_points']}: the task's clouds have "
                    f"task.num_points={c['task']['num_points']} points")
+    from envs.tasks.registry import make_task   # the task's object count is its code's (num_objects)
+
+    objects = make_task(copy.deepcopy(c["task"])).num_objects
+    if int(model["max_objects"]) < objects:
+        bad.append(f"predictor.model.max_objects={model['max_objects']}: task={c['task']['name']} has "
+                   f"{objects} objects")
     if bad:
         raise ConfigError("predictor does not fit the task: " + "; ".join(bad))
 
@@ -221,7 +228,12 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
     train_cfg = train_cfg_from(agent, env.num_envs)
     train_cfg["check_for_nan"] = nan_checks and per_step
     with distributed.shared_init(rank, int(c["seed"])):   # identical networks on every rank
-        runner = TrackrlRunner(ienv, train_cfg, log_dir=str(run_dir), device=device, writer=rank.is_writer)
+        try:
+            runner = TrackrlRunner(ienv, train_cfg, log_dir=str(run_dir), device=device, writer=rank.is_writer)
+        except (ValueError, KeyError, ImportError, AttributeError, TypeError) as e:
+            # rsl-rl's own checks (an observation group the env lacks, an unknown class): one line
+            raise ConfigError(f"agent: rsl-rl refused the runner config ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0] if str(e) else e!r})") from None
     runner.logger.defer_episodes = not per_step
     upstream.update(getattr(runner.alg, "upstream", {}))  # e.g. the demos' retargeted.mcap digest
     runner.logger.sources.append(ienv.perf)

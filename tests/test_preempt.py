@@ -75,7 +75,7 @@ def test_sigterm_checkpoints_then_relaunches_resume_and_a_finished_run_is_not_tr
 
 
 def test_bad_resume_value_is_one_clear_error(tmp_path):
-    with pytest.raises(ConfigError, match="resume='sometimes': expected auto, true or false"):
+    with pytest.raises(ConfigError, match="resume='sometimes': expected one of auto, true, false"):
         train(compose("run", RUN + ["resume=sometimes"]), run_dir=tmp_path)
 
 

@@ -142,10 +142,27 @@ def test_resume_without_checkpoint_is_refused(overrides, tmp_path):
 
 
 def test_nan_policy_output_stops_with_a_clear_error(overrides, tmp_path, monkeypatch):
-    # a NaN std parameter: torch refuses to sample; reported as diverged parameters
+    # a NaN in the config is refused before any work, naming the key
     bad_std = cfg(overrides, "reward=task", "agent.max_iterations=1", "agent.actor.distribution_cfg.init_std=nan")
-    with pytest.raises(TrackrlError, match="non-finite"):
+    with pytest.raises(ConfigError, match="agent.actor.distribution_cfg.init_std=nan"):
         train(bad_std, run_dir=tmp_path / "std")
+    # a std parameter gone NaN in training: torch refuses to sample; reported as diverged parameters
+    from runners.runner import TrackrlRunner
+
+    real_learn = TrackrlRunner.learn
+
+    def diverged_learn(self, *a, **k):
+        with torch.no_grad():
+            stds = [p for n, p in self.alg.get_policy().named_parameters() if "std" in n]
+            assert stds
+            for p in stds:
+                p.fill_(float("nan"))
+        return real_learn(self, *a, **k)
+
+    with monkeypatch.context() as m:
+        m.setattr(TrackrlRunner, "learn", diverged_learn)
+        with pytest.raises(TrackrlError, match="non-finite"):
+            train(cfg(overrides, "reward=task", "agent.max_iterations=1"), run_dir=tmp_path / "std_nan")
     # a NaN action mean (diverged weights): rsl-rl samples NaN actions; stopped before the env sees them
     from runners.models import PointNetMLPModel
 

@@ -27,7 +27,10 @@ reader opens (its name does not end in ``.mcap``).
 
 Caching: a stage's artifact lives at ``<artifacts_dir>/<stage>/<key>/<stage>.mcap`` where ``key``
 hashes the stage's config together with its upstream digests; :func:`cached` returns an existing
-valid artifact instead of recomputing it unless ``force`` is set.
+valid artifact instead of recomputing it unless ``force`` is set. An artifact's digest is its content
+digest (:mod:`trackrl.checksums`: no times in it, so an identical rebuild keeps it), recorded with a
+checksum of the rest in a ``trackrl.content`` metadata record and verified on opening: a file
+corrupted anywhere is an :class:`ArtifactError`, so a corrupted cache entry is rebuilt.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ what a value may be. A path segment ``*`` matches every key of a mapping (e.g. e
 
 Rule kinds: ``int``, ``float`` (an int is accepted), ``bool``, ``str``, ``choice`` (one of
 ``choices``), ``ints``/``floats`` (a list of those, ``length`` if fixed). ``lo``/``hi`` bound a value
-(or every list element); ``lo_open`` makes ``lo`` exclusive. ``null`` allows None; ``required=False``
+(or every list element); ``lo_open``/``hi_open`` make them exclusive; ``min_length``: a list's
+shortest length. ``null`` allows None; ``required=False``
 lets the key be absent (a key that only some presets of the group define).
 """
 
@@ -23,8 +24,10 @@ class Rule:
     lo: float | None = None
     hi: float | None = None
     lo_open: bool = False
+    hi_open: bool = False
     choices: tuple = ()
     length: int | None = None
+    min_length: int = 0
     null: bool = False
     required: bool = True
 
@@ -74,13 +77,16 @@ PREDICTOR_TRAIN = [S("device"), B("force"), B("resume"), B("progress")]   # conf
 DATA_PIPELINE = [B("force"), B("strict")]                    # conf/data_pipeline.yaml's own keys
 
 _MODEL = ["actor", "critic"]
+ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "softplus", "gelu", "swish", "mish",
+               "identity")   # rsl-rl 5.5's resolve_nn_activation
 AGENT = [
-    I("agent.num_steps_per_env", 1), I("agent.max_iterations", 1), Pos("agent.max_minutes", null=True),
+    I("agent.num_steps_per_env", 1), I("agent.max_iterations", 1), F("agent.max_minutes", 0.0, null=True),
     I("agent.save_interval", 1), B("agent.check_for_nan"), B("agent.init_at_random_ep_len"),
     I("agent.minibatch_size", 1), S("agent.logger"),
     *[r for m in _MODEL for r in (
-        S(f"agent.{m}.class_name"), Is(f"agent.{m}.hidden_dims", 1), S(f"agent.{m}.activation"),
-        B(f"agent.{m}.obs_normalization"), I(f"agent.{m}.num_points", 1), Is(f"agent.{m}.pointnet_dims", 1))],
+        S(f"agent.{m}.class_name"), Is(f"agent.{m}.hidden_dims", 1, min_length=1),
+        C(f"agent.{m}.activation", *ACTIVATIONS), B(f"agent.{m}.obs_normalization"),
+        I(f"agent.{m}.num_points", 1), Is(f"agent.{m}.pointnet_dims", 1, min_length=1))],
     Pos("agent.actor.distribution_cfg.init_std"), C("agent.actor.distribution_cfg.std_type", "scalar", "log"),
     B("agent.critic.value_normalization", **OPT),
     S("agent.algorithm.class_name"), Pos("agent.algorithm.learning_rate"),
@@ -139,7 +145,7 @@ REWARD = [
 _M, _T, _E, _G = "predictor.model", "predictor.train", "predictor.eval", "predictor.eval.guidance"
 PREDICTOR = [
     I(f"{_M}.context", 1), I(f"{_M}.layers", 1), I(f"{_M}.heads", 1), I(f"{_M}.hidden", 1),
-    Pos(f"{_M}.mlp_ratio"), Is(f"{_M}.pointnet", 1), I(f"{_M}.max_objects", 1), I(f"{_M}.num_points", 1),
+    Pos(f"{_M}.mlp_ratio"), Is(f"{_M}.pointnet", 1, min_length=1), I(f"{_M}.max_objects", 1), I(f"{_M}.num_points", 1),
     I(f"{_M}.vocab", 1), C(f"{_M}.position", "relative", "timestep"), I(f"{_M}.max_timestep", 1),
     C(f"{_M}.output", "delta", "absolute"),
     I(f"{_T}.epochs", 1), I(f"{_T}.checkpoint_every", 1), C(f"{_T}.select", "best_val", "last"),
@@ -148,8 +154,8 @@ PREDICTOR = [
     Pos(f"{_T}.grad_clip"), C(f"{_T}.loss", "mse", "l1"), F(f"{_T}.input_noise", 0.0),
     F(f"{_T}.cloud_noise", 0.0), I(f"{_T}.random_distractors", 0), I(f"{_T}.object_subsample", 0, null=True),
     F(f"{_T}.rotate_z", 0.0), F(f"{_T}.translate_xy", 0.0), B(f"{_T}.bf16"), I(f"{_T}.seed", 0),
-    Is(f"{_E}.horizons", 1), I(f"{_E}.stride", 1), I(f"{_E}.batch_size", 1), I(f"{_E}.viz_sequences", 0),
-    Is(f"{_G}.horizons", 1), Fs(f"{_G}.offsets_mm", 0.0), Fs(f"{_G}.lags", 0.0, 1.0),
+    Is(f"{_E}.horizons", 1, min_length=1), I(f"{_E}.stride", 1), I(f"{_E}.batch_size", 1), I(f"{_E}.viz_sequences", 0),
+    Is(f"{_G}.horizons", 1, min_length=1), Fs(f"{_G}.offsets_mm", 0.0), Fs(f"{_G}.lags", 0.0, 1.0),
     I(f"{_G}.lift_steps", 1), Pos(f"{_G}.lift_mm"), Pos(f"{_G}.reach_mm"), Pos(f"{_G}.rise_mm"),
     B(f"{_G}.window"), I(f"{_G}.hold_steps", 0), I(f"{_G}.seed", 0),
 ]
@@ -158,14 +164,14 @@ PREPROCESS = [
     Pos("preprocess.fps", null=True), I("preprocess.max_gap", 0), C("preprocess.long_gap", "split", "skip"),
     I("preprocess.min_frames", 2), C("preprocess.left_hand", "mirror", "skip"), I("preprocess.points_seed", 0),
     I("preprocess.viz_sequences", 0), C("preprocess.split.by", "subject", "sequence"),
-    F("preprocess.split.val_fraction", 0.0, 0.99), I("preprocess.split.seed", 0),
+    F("preprocess.split.val_fraction", 0.0, 1.0, hi_open=True), I("preprocess.split.seed", 0),
 ]
 
 _GEN = "source.generator"
 SOURCE = [
     C("source.name", "synthetic", "dexycb"), S("source.root", null=True), Pos("source.fps"),
     I(f"{_GEN}.seed", 0, **OPT), I(f"{_GEN}.num_sequences", 1, **OPT), I(f"{_GEN}.num_subjects", 1, **OPT),
-    Is(f"{_GEN}.object_ids", 1, 21, null=True, **OPT), I(f"{_GEN}.max_distractors", 0, 3, **OPT),
+    Is(f"{_GEN}.object_ids", 1, 21, null=True, min_length=1, **OPT), I(f"{_GEN}.max_distractors", 0, 3, **OPT),
     F(f"{_GEN}.left_fraction", 0.0, 1.0, **OPT), F(f"{_GEN}.flipped_tag_fraction", 0.0, 1.0, **OPT),
     F(f"{_GEN}.gap_probability", 0.0, 1.0, **OPT), F(f"{_GEN}.long_gap_probability", 0.0, 1.0, **OPT),
     Fs(f"{_GEN}.noise_mm", 0.0, length=2, **OPT), I(f"{_GEN}.label_cameras", 1, **OPT),

@@ -59,7 +59,7 @@ def _number(v: Any, integer: bool) -> bool:
 
 def _bounds(rule: Rule) -> str:
     lo = "" if rule.lo is None else (f" > {rule.lo:g}" if rule.lo_open else f" >= {rule.lo:g}")
-    hi = "" if rule.hi is None else f" <= {rule.hi:g}"
+    hi = "" if rule.hi is None else (f" < {rule.hi:g}" if rule.hi_open else f" <= {rule.hi:g}")
     return (lo + ("," if lo and hi else "") + hi) if (lo or hi) else ""
 
 
@@ -68,7 +68,7 @@ def _in_range(v: float, rule: Rule) -> bool:
         return False
     if rule.lo is not None and (v <= rule.lo if rule.lo_open else v < rule.lo):
         return False
-    return rule.hi is None or v <= rule.hi
+    return rule.hi is None or (v < rule.hi if rule.hi_open else v <= rule.hi)
 
 
 def _expected(rule: Rule) -> str:
@@ -80,6 +80,8 @@ def _expected(rule: Rule) -> str:
         text = kind + _bounds(rule)
         if rule.length is not None:
             text += f" ({rule.length} of them)"
+        elif rule.min_length:
+            text += f" (at least {rule.min_length})"
     return text + (" or null" if rule.null else "")
 
 
@@ -95,7 +97,7 @@ def check_value(rule: Rule, path: str, v: Any) -> str | None:
     if rule.kind in ("int", "float"):
         ok = _number(v, rule.kind == "int") and _in_range(float(v), rule)
     elif rule.kind in ("ints", "floats"):
-        ok = (isinstance(v, list) and (rule.length is None or len(v) == rule.length)
+        ok = (isinstance(v, list) and (rule.length is None or len(v) == rule.length) and len(v) >= rule.min_length
               and all(_number(x, rule.kind == "ints") and _in_range(float(x), rule) for x in v))
     elif rule.kind == "bool":
         ok = isinstance(v, bool)
@@ -121,12 +123,14 @@ def non_finite(node: Any, prefix: str) -> Iterator[str]:
 def problems(c: dict, groups: Iterable[str]) -> list[str]:
     """Every type/range/finiteness problem of the plain config ``c`` in ``groups`` (no side effects)."""
     found: list[str] = []
+    seen: set[str] = set()   # one problem per key (a key can match a general and a specific rule)
     for group in groups:
         for rule in GROUPS[group]:
             for path, v in _expand(c, rule.path.split("."), ""):
                 msg = check_value(rule, path, v)
-                if msg and msg not in found:
+                if msg and path not in seen:
                     found.append(msg)
+                    seen.add(path)
         if group in c and isinstance(c[group], dict):   # a NaN reward weight, a NaN anywhere in the group
             found += [f"{p}={_value_at(c, p)}: NaN/inf is not allowed" for p in non_finite(c[group], group)
                       if not any(m.startswith(p + "=") for m in found)]
@@ -149,10 +153,37 @@ def _cross_checks(c: dict, groups: set[str]) -> list[str]:
     if "run" in groups and _ints(c.get("eval", {}).get("worlds"), c.get("num_envs")):
         if c["eval"]["worlds"] > c["num_envs"]:
             out.append(f"eval.worlds={c['eval']['worlds']}: expected <= num_envs ({c['num_envs']})")
+    task = c.get("task") or {}
+    if "task" in groups:   # [low, high] ranges: low <= high
+        for key in ("yaw_range", "randomize.friction_scale", "randomize.mass_scale"):
+            v = _value_at_or_none(task, key)
+            if _pair(v) and v[0] > v[1]:
+                out.append(f"task.{key}={v}: expected [low, high] with low <= high")
+        lo, hi = task.get("spawn_low"), task.get("spawn_high")
+        if _pair(lo) and _pair(hi) and any(a > b for a, b in zip(lo, hi)):
+            out.append(f"task.spawn_low={lo}: expected <= task.spawn_high={hi} in each coordinate")
+    agent = c.get("agent") or {}
+    if {"agent", "task"} <= groups and _ints(task.get("num_points")):   # PointNet reshapes by num_points
+        for net in ("actor", "critic"):
+            n = (agent.get(net) or {}).get("num_points")
+            if _ints(n) and n != task["num_points"]:
+                out.append(f"agent.{net}.num_points={n}: expected task.num_points ({task['num_points']})")
     m = (c.get("predictor") or {}).get("model") or {}
     if "predictor" in groups and _ints(m.get("hidden"), m.get("heads")) and m["heads"] > 0 and m["hidden"] % m["heads"]:
         out.append(f"predictor.model.hidden={m['hidden']}: expected a multiple of predictor.model.heads ({m['heads']})")
     return out
+
+
+def _pair(v) -> bool:
+    return isinstance(v, list) and len(v) == 2 and all(_number(x, False) for x in v)
+
+
+def _value_at_or_none(d: dict, dotted: str):
+    for part in dotted.split("."):
+        if not isinstance(d, dict) or part not in d:
+            return None
+        d = d[part]
+    return d
 
 
 def _ints(*vs) -> bool:
@@ -180,9 +211,33 @@ def check_inputs(c: dict, groups: set[str]) -> None:
         if not Path(root).is_dir():
             raise DataError(f"DexYCB root {root} does not exist (expected the raw release folder with "
                             f"calibration/ and <date>-subject-XX/ folders; set source.root)")
+    refs = [(f"agent.{k}.class_name", (c.get("agent") or {}).get(k, {}).get("class_name"))
+            for k in ("actor", "critic", "algorithm") if "agent" in groups]
+    for g in ("terms", "task_terms"):
+        if "reward" in groups:
+            refs += [(f"reward.{g}.{n}.func", t.get("func")) for n, t in ((c.get("reward") or {}).get(g) or {}).items()
+                     if isinstance(t, dict)]
+    for key, ref in refs:
+        check_reference(key, ref)
     robot = c.get("robot") or {}
     if "robot" in groups and robot.get("name") == "custom" and not Path(str(robot.get("mjcf"))).is_file():
         raise ConfigError(f"robot.mjcf={robot.get('mjcf')!r}: no such MJCF file")
+
+
+def check_reference(key: str, ref) -> None:
+    """A ``module:attr`` reference (a network class, a reward term) must import; other strings are
+    names the library resolves itself (e.g. rsl-rl's ``GaussianDistribution``)."""
+    import importlib
+
+    if not isinstance(ref, str) or ":" not in ref:
+        return
+    module, _, attr = ref.partition(":")
+    try:
+        found = hasattr(importlib.import_module(module), attr)
+    except ImportError as e:
+        raise ConfigError(f"{key}={ref!r}: module {module!r} does not import ({e})") from None
+    if not found:
+        raise ConfigError(f"{key}={ref!r}: module {module!r} has no {attr!r}")
 
 
 def validate(cfg, groups: Iterable[str], *, probe: bool = True) -> dict:

@@ -1,0 +1,105 @@
+"""Bad inputs, tried as a user would: each case runs one real command (``python -m data_pipeline``,
+``python -m trackrl.predictor.train``, ``python -m trackrl.run``) as a subprocess at smoke size, and
+is classified from what came back:
+
+  clear error  exit status != 0, no "Traceback", and the output names what was wrong
+  handled      exit status 0, and the case's own check holds (a warning printed, a file rebuilt...)
+  traceback    "Traceback" in the output
+  silent       none of these: a bad value accepted, or a wrong result (e.g. a stale cache hit)
+
+Afterwards the whole work folder is searched for half-written files (``*.tmp``): there must be none.
+
+    python benchmarks/bad_inputs.py                 # all cases, in a temporary folder (CPU, minutes)
+    python benchmarks/bad_inputs.py -k checkpoint   # the cases whose name contains a word
+    python benchmarks/bad_inputs.py --keep /tmp/bad # keep the work folder
+
+The cases are in :mod:`benchmarks.bad_input_cases` (fixtures built once: a small synthetic data set,
+its stage-1/2 artifacts and one finished smoke run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bad_input_cases import CASES, Case, Work  # noqa: E402
+
+MODULES = {"data": "data_pipeline", "predictor": "trackrl.predictor.train", "run": "trackrl.run"}
+
+
+def run_command(stage: str, args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT), "HYDRA_FULL_ERROR": "0"}
+    return subprocess.run([sys.executable, "-m", MODULES[stage], *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def classify(case: Case, p: subprocess.CompletedProcess, work: Work) -> tuple[str, str]:
+    """(outcome, the line that shows it)."""
+    out = p.stdout + p.stderr
+    if "Traceback" in out:
+        return "traceback", _last_line(p.stderr or p.stdout)
+    if p.returncode != 0:
+        line = next((ln for ln in p.stderr.splitlines() if ln.startswith("error:")), _first_line(p.stderr))
+        named = all(s.lower() in out.lower() for s in case.names)
+        return ("clear error" if named and case.expect == "error" else "silent"), line
+    if case.expect == "error":
+        return "silent", "accepted (exit 0)"
+    ok, why = case.check(work, p) if case.check else (True, "")
+    return ("handled" if ok else "silent"), why
+
+
+def _first_line(text: str) -> str:
+    return next((ln for ln in text.splitlines() if ln.strip()), "")
+
+
+def _last_line(text: str) -> str:
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("Set the environment")]
+    return lines[-1] if lines else ""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-k", default="", help="only cases whose name contains this")
+    ap.add_argument("--keep", default=None, help="work folder to keep (default: a temporary one)")
+    args = ap.parse_args()
+    folder = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="trackrl-bad-inputs-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    work = Work(folder, run_command)
+    t0 = time.time()
+    work.prepare()
+    print(f"fixtures ready in {time.time() - t0:.0f} s ({folder})", flush=True)
+    rows, counts = [], {"clear error": 0, "handled": 0, "traceback": 0, "silent": 0}
+    for case in (c for c in CASES if args.k in c.name):
+        t = time.time()
+        if case.setup:
+            case.setup(work)
+        p = run_command(case.stage, work.args(case))
+        outcome, line = classify(case, p, work)
+        if case.after and outcome in ("clear error", "handled"):
+            ok, why = case.after(work)
+            if not ok:
+                outcome, line = "silent", why
+        counts[outcome] += 1
+        rows.append((case.name, case.kind, outcome, time.time() - t, line))
+        print(f"{case.name:<34} {case.kind:<11} {outcome:<12} {time.time() - t:5.1f}s  {line[:110]}", flush=True)
+    half = sorted(str(p.relative_to(folder)) for p in folder.rglob("*.tmp"))
+    print("\n| case | class | outcome |\n|---|---|---|")
+    for name, kind, outcome, _s, _line in rows:
+        print(f"| {name} | {kind} | {outcome} |")
+    total = sum(counts.values())
+    print(f"\n{total} bad inputs: " + ", ".join(f"{v} {k}" for k, v in counts.items())
+          + f"; half-written files left: {len(half)} {half[:5]}; {time.time() - t0:.0f} s in all")
+    sys.exit(0 if counts["traceback"] == counts["silent"] == 0 and not half else 1)
+
+
+if __name__ == "__main__":
+    main()
