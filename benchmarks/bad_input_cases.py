@@ -51,8 +51,8 @@ class Work:
         art = [f"artifacts_dir={artifacts or self.art}"]
         if base == "bare":
             return []
-        if base == "dexycb":
-            return art
+        if base == "dexycb":   # its own cache: the synthetic fixtures' folder keeps one key per stage
+            return [f"artifacts_dir={artifacts or self.folder / 'art_dexycb'}"]
         data = art + [f"source.root={self.data}", *SMALL_DATA]
         return data + ({"data": [], "predictor": SMOKE_PREDICTOR + ["device=cpu"],
                         "run": ["scale=smoke", "device=cpu"]}[stage])
@@ -73,6 +73,9 @@ class Work:
         if p.returncode != 0:
             raise SystemExit(f"fixture run failed:\n{p.stderr[-3000:]}")
         (self.folder / "a_file").write_text("a file, not a folder\n")
+        found = {s: sorted((self.art / s).glob(f"*/{s}.mcap")) for s in ("human_motion", "predictor")}
+        if [len(v) for v in found.values()] != [1, 1]:
+            raise SystemExit(f"fixture: expected one artifact per stage in {self.art}, found {found}")
 
     # -- helpers for the cases ---------------------------------------------------------------
     def dataset(self) -> Path:
@@ -254,7 +257,7 @@ CASES = [
     Case("predictor batch_size=0", P, T, ["predictor.train.batch_size=0"], names=("predictor.train.batch_size",)),
     Case("predictor lr<0", P, T, ["predictor.train.lr=-1e-3"], names=("predictor.train.lr",)),
     Case("predictor epochs=abc", P, T, ["predictor.train.epochs=abc"], names=("predictor.train.epochs",)),
-    Case("predictor heads!|hidden", P, T, ["predictor.model.heads=3"], names=("predictor.model.hidden",)),
+    Case("predictor heads vs hidden", P, T, ["predictor.model.heads=3"], names=("predictor.model.hidden",)),
     Case("predictor loss=huber", P, T, ["predictor.train.loss=huber"], names=("predictor.train.loss",)),
     Case("stage3 predictor batch=0", R, T, ["predictor.train.batch_size=0"], names=("predictor.train.batch_size",)),
     Case("preprocess.fps=0", D, T, ["preprocess.fps=0"], names=("preprocess.fps",)),

@@ -112,12 +112,12 @@ def amp_run(human_motion_overrides, human_motion_artifact, tmp_path_factory):
 
 
 def test_amp_run_trains_the_discriminator_each_iteration(amp_run, human_motion_artifact):
-    from trackrl.artifacts import Artifact, file_digest
+    from trackrl.artifacts import Artifact
 
     assert [set(r["loss"]) >= {"amp_disc", "amp_gp", "surrogate"} for r in amp_run.curves] == [True, True]
     assert "Episode_Reward/amp" in amp_run.curves[-1]["log"]
     art = Artifact(amp_run.artifact, stage="run", schema_version=1)
-    assert art.meta.upstream == {"human_motion": file_digest(human_motion_artifact.path)}
+    assert art.meta.upstream == {"human_motion": human_motion_artifact.digest}
     assert art.meta.config["reward"]["method"] == "amp"
     ckpt = torch.load(amp_run.run_dir / "model_1.pt", weights_only=False)
     assert len(ckpt["amp_state_dicts"]) == 1 and "disc" in ckpt["amp_state_dicts"][0]

@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trackrl.artifacts import file_digest
 from trackrl.errors import DataError
 from runners.retarget import DEMOS, JointMap, joint_limits, retarget_motion, retargeted_artifact, summary
 from trackrl.stage import compose, to_dict
@@ -44,7 +43,7 @@ def test_fingertip_error_below_bound(retargeted, human_motion_artifact, robot):
     lo, hi = joint_limits(rb)
     assert np.all(demos["qpos"] >= lo - 1e-5) and np.all(demos["qpos"] <= hi + 1e-5)
     # fresh digest: another test may legitimately rewrite the shared file (same data) during the session
-    assert art.meta.upstream == {"human_motion": file_digest(human_motion_artifact.path)}
+    assert art.meta.upstream == {"human_motion": human_motion_artifact.digest}
 
 
 def test_svh_followers_follow_their_leaders(retargeted):

@@ -7,7 +7,7 @@ its module, next to the code that writes them, as ``SCHEMA`` text):
     ``stage``           stage name, e.g. ``human_motion``, ``predictor``, ``run``
     ``schema_version``  integer; readers refuse other versions
     ``config``          the stage's resolved config (JSON object)
-    ``upstream``        ``{artifact name: sha256 digest}`` of the artifacts it was made from
+    ``upstream``        ``{artifact name: digest}`` (:attr:`Artifact.digest`) of the artifacts it was made from
     ``key``             the cache key the artifact is stored under (see :func:`cache_key`)
     ``git_rev``         the project's git revision (``-dirty`` if the tree had changes)
     ``created``         ISO-8601 UTC creation time
@@ -21,9 +21,8 @@ its module, next to the code that writes them, as ``SCHEMA`` text):
 * attachments for binary blobs: ``*.npz`` (``application/x-npz``, numpy ``savez``) for arrays,
   ``*.pt`` (``application/x-torch``, ``torch.save``) for weights.
 
-Writes are atomic: the file is written to a hidden temporary file in the target folder, fsynced,
-then renamed over the target. A writer killed midway leaves only the temporary file, which no
-reader opens (its name does not end in ``.mcap``).
+Writes are atomic: a hidden temporary file in the target folder, fsynced, renamed over the target;
+a writer killed midway leaves only the temporary file, which no reader opens (not ``*.mcap``).
 
 Caching: a stage's artifact lives at ``<artifacts_dir>/<stage>/<key>/<stage>.mcap`` where ``key``
 hashes the stage's config together with its upstream digests; :func:`cached` returns an existing
@@ -50,7 +49,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from trackrl import checksums
-from trackrl.checksums import CONTENT_RECORD, IDENTITY_FIELDS, ContentHash
+from trackrl.checksums import CONTENT_RECORD, IDENTITY_FIELDS, ContentHash, file_digest  # noqa: F401 (re-export)
 from trackrl.errors import ArtifactError, ConfigError
 
 _MAGIC = b"\x89MCAP0\r\n"
@@ -87,14 +86,6 @@ def cache_key(*parts: Any) -> str:
     """A short stable hash of JSON-able parts (configs, digests, schema versions)."""
     blob = json.dumps(parts, sort_keys=True, default=str, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def file_digest(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 class ArtifactWriter:

@@ -30,6 +30,15 @@ IDENTITY_FIELDS = ("stage", "schema_version", "config", "upstream", "key")
 NPZ = "application/x-npz"
 
 
+def file_digest(path) -> str:
+    """The sha256 of a file's bytes (a checkpoint's identity; an artifact's before content digests)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def canonical_npz(data: bytes) -> bytes:
     """The arrays of an npz blob as bytes that do not depend on when the zip was written."""
     out = hashlib.sha256()

@@ -127,9 +127,9 @@ def evaluate(model: Predictor, data: MotionData, ecfg: dict, window: int) -> dic
     linear_w = fit_linear_ar(train)
     guide = ecfg.get("guidance")
     return {"split": "val", "sequences": int(val.numel()),
-            "one_step_mm": one_step_errors(model, data, val, window, int(ecfg.get("batch_size", 256)), linear_w),
+            "one_step_mm": one_step_errors(model, data, val, window, int(ecfg["batch_size"]), linear_w),
             "linear_ar_weights": None if linear_w is None else linear_w.tolist(),
-            "drift_mm": drift_errors(model, data, val, list(ecfg["horizons"]), int(ecfg.get("stride", 2))),
+            "drift_mm": drift_errors(model, data, val, list(ecfg["horizons"]), int(ecfg["stride"])),
             **({"guidance": guidance_eval(model, data, val, guide)} if guide else {})}
 
 
