@@ -13,7 +13,8 @@ from trackrl.stage import CONF_DIR, compose, to_dict
 
 
 def _yamls(group: str) -> set[str]:
-    return {p.stem for p in (CONF_DIR / group).glob("*.yaml")}
+    """The group's options; ``_name.yaml`` files are shared keys other options pull in (conf/task/_base.yaml)."""
+    return {p.stem for p in (CONF_DIR / group).glob("*.yaml") if not p.stem.startswith("_")}
 
 
 def test_every_task_yaml_has_a_module_and_back():

@@ -1,9 +1,10 @@
 # Cabinet (envs/tasks/cabinet.py): pull the drawer open by its handle.
+defaults:
+  - _base   # conf/task/_base.yaml: the keys it shares with other tasks
+  - _self_
+
 name: cabinet
 module: envs.tasks.cabinet   # the task's code: make_task(cfg) (envs/tasks/registry.py)
-num_points: 100
-cloud_seed: 0
-table_half: [0.5, 0.5]
 cabinet: {pos: [0.40, 0.0], yaw: 0.0, width: 0.40, height: 0.30, depth: 0.45, drawer_height: 0.12, travel: 0.40}
 success_opening: 0.32   # m (released code)
 hold_seconds: 0.5       # 10 control steps

@@ -1,20 +1,15 @@
 # Grasp and Lift - Clutter (envs/tasks/grasp_lift_clutter.py): target = slot 0, two distractors. Frame: table top z = 0, robot base at x = -0.45.
+defaults:
+  - _objects   # conf/task/_objects.yaml: the keys it shares with other tasks
+  - _self_
+
 name: grasp_lift_clutter
 module: envs.tasks.grasp_lift_clutter   # the task's code: make_task(cfg) (envs/tasks/registry.py)
-objects: [005_tomato_soup_can, 061_foam_brick, 009_gelatin_box, 010_potted_meat_can, 008_pudding_box, 007_tuna_fish_can]
-collision: hull          # hull (convex hull of the YCB mesh) | box (its oriented bounding box)
-hull_max_vertices: 64
-num_points: 100          # cloud points per object (trackrl.objects.surface_points)
-cloud_seed: 0
-table_half: [0.5, 0.5]   # 1 m x 1 m table; off-table failure outside it
 spawn_low: [-0.15, -0.20]
 cell: 0.15               # grid cell for distinct spawn spots (3 objects)
 jitter: 0.02
 spawn_high: [0.15, 0.20]
-yaw_range: [-3.14159, 3.14159]  # rad, object yaw at spawn
 goal_height: 0.45        # m, COM height of the goal (released code)
-success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
-lift_height: 0.10        # m above the resting COM height: "lifted"
 hold_seconds: 2.5        # released code 50 steps = 2.5 s (paper: 5 s)
 observations:     # the task's own terms, appended to the env's groups (envs/observations.py)
   policy: {}

@@ -1,17 +1,12 @@
 # Lift and Throw (envs/tasks/lift_throw.py): drop the object into the bin. Frame: table top z = 0, robot base at x = -0.45.
+defaults:
+  - _objects   # conf/task/_objects.yaml: the keys it shares with other tasks
+  - _self_
+
 name: lift_throw
 module: envs.tasks.lift_throw   # the task's code: make_task(cfg) (envs/tasks/registry.py)
-objects: [005_tomato_soup_can, 061_foam_brick, 009_gelatin_box, 010_potted_meat_can, 008_pudding_box, 007_tuna_fish_can]
-collision: hull          # hull (convex hull of the YCB mesh) | box (its oriented bounding box)
-hull_max_vertices: 64
-num_points: 100          # cloud points per object (trackrl.objects.surface_points)
-cloud_seed: 0
-table_half: [0.5, 0.5]   # 1 m x 1 m table; off-table failure outside it
 spawn_low: [-0.08, -0.20]
 spawn_high: [0.08, -0.04]
-yaw_range: [-3.14159, 3.14159]  # rad, object yaw at spawn
-success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
-lift_height: 0.10        # m above the resting COM height: "lifted"
 hold_seconds: 0.25       # resting inside the bin for 5 control steps
 bin_inner_half: [0.08, 0.08]
 bin_height: 0.10

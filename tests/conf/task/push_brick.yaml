@@ -1,15 +1,13 @@
 # Push Brick (tests/tasks/push_brick.py): a test-only task on Hydra's search path (tests/test_task_module.py).
+defaults:
+  - _objects   # conf/task/_objects.yaml: the keys it shares with other tasks
+  - _self_
+
 name: push_brick
 module: tests.tasks.push_brick
 objects: [061_foam_brick]
-collision: hull
-hull_max_vertices: 64
-num_points: 100
-cloud_seed: 0
-table_half: [0.5, 0.5]
 spawn_low: [-0.10, -0.12]
 spawn_high: [0.10, 0.12]
-yaw_range: [-3.14159, 3.14159]
 goal_offset_low: [0.05, -0.10]    # m, the goal relative to the brick's spawn
 goal_offset_high: [0.15, 0.10]
 success_tolerance: 0.03
