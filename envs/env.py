@@ -79,19 +79,19 @@ class TrackEnv(VecEnv):
         for key in ("task", "robot", "sim", "reward"):
             if key not in c:
                 raise ConfigError(f"env config: missing group '{key}' (compose conf/env.yaml)")
-        self.num_envs = int(c.get("num_envs", 1))
+        self.num_envs = int(c["num_envs"])
         if self.num_envs < 1:
             raise ConfigError(f"num_envs={self.num_envs}: need at least one world")
-        wdev = _warp_device(c.get("device", "cpu"))
+        wdev = _warp_device(c["device"])
         self.device = torch.device(wdev)
         self.wp_device = wp.get_device(wdev)
         sim = c["sim"]
         self.physics = physics.Physics.from_cfg(sim)
         self.decimation, self.sim_dt = self.physics.decimation, self.physics.dt
         self.control_dt = self.sim_dt * self.decimation
-        self.max_episode_length = int(c.get("episode_length", 600))
+        self.max_episode_length = int(c["episode_length"])
         self.gen = torch.Generator(device=self.device)
-        self.gen.manual_seed(int(c.get("seed", 0)))
+        self.gen.manual_seed(int(c["seed"]))
 
         self.robot = load_robot(c["robot"])
         self.task = make_task(c["task"])
@@ -128,7 +128,7 @@ class TrackEnv(VecEnv):
     # ---------------------------------------------------------------- setup
     def _setup_sim(self, sim: dict) -> None:
         n, m = self.num_envs, self.mj_model
-        self.nconmax, self.njmax = int(sim.get("nconmax", 64)), int(sim.get("njmax", 512))
+        self.nconmax, self.njmax = int(sim["nconmax"]), int(sim["njmax"])
         with wp.ScopedDevice(self.wp_device):
             self.m = mjw.put_model(m, batch_sizes={f: n for f in PER_WORLD_FIELDS})
             self.m.opt.warn_overflow = 0  # overflow is detected per world and reset (see docstring)
@@ -142,7 +142,7 @@ class TrackEnv(VecEnv):
             # reset_data re-defines its kernels on every call (~20 ms of Python on CPU): capture it
             # (its mask array is fixed) and the kinematics, like the physics, into warp graphs
             self.graph = self.reset_graph = self.kin_graph = None
-            if bool(sim.get("capture", True)):
+            if bool(sim["capture"]):
                 with wp.ScopedCapture() as cap:
                     self._physics()
                 self.graph = cap.graph
@@ -200,7 +200,9 @@ class TrackEnv(VecEnv):
         self.ctrl_high = torch.as_tensor(r.ctrl_range[:, 1], dtype=torch.float32, device=dev)
         self.arm_target = self.home_ctrl[: self.n_arm].repeat(self.num_envs, 1)
         self.prev_action = torch.zeros(self.num_envs, self.num_actions, device=dev)
-        dr = self.cfg["task"].get("randomize", {})
+        # randomisation is opt-in per kind: an absent one is none (noise 0, scale 1), not a default
+        # shadowing the yaml (cabinet and push_brick randomise the arm only)
+        dr = self.cfg["task"].get("randomize") or {}
         self.dr = {"arm_noise": float(dr.get("arm_noise", 0.0)),
                    "friction": tuple(dr.get("friction_scale", (1.0, 1.0))),
                    "mass": tuple(dr.get("mass_scale", (1.0, 1.0)))}

@@ -152,7 +152,7 @@ class RewardManager:
         terms = {**dict(cfg.get("task_terms") or {}), **dict(cfg.get("terms") or {})}
         if not terms:
             raise ConfigError("reward: no terms (reward.terms / reward.task_terms are empty)")
-        self.scale = float(cfg.get("scale", 1.0))
+        self.scale = float(cfg["scale"])
         self.names, self.weights, self.terms = [], [], []
         for name, spec in terms.items():
             where = f"reward.terms.{name}"

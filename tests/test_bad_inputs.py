@@ -60,6 +60,21 @@ def test_bad_values_are_one_line_naming_key_value_and_range(override, message):
     assert "\n" not in str(e.value)
 
 
+@pytest.mark.parametrize("overrides, message", [
+    (["task=grasp_lift_clutter", "task.cell=0"], r"task.cell=0: expected a finite number > 0"),
+    (["task=grasp_lift_clutter", "task.jitter=-0.1"], r"task.jitter=-0.1: expected a finite number >= 0"),
+    (["task=lift_throw", "task.rest_speed=abc"], r"task.rest_speed='abc'"),
+    (["task=lift_throw", "task.bin_low=[0.5,0.5]"], r"task.bin_low=\[0.5, 0.5\]: expected <= task.bin_high"),
+    (["task=cabinet", "task.success_opening=-1"], r"task.success_opening=-1: expected a finite number > 0"),
+    (["task=cabinet", "task.cabinet.width=0"], r"task.cabinet.width=0: expected a finite number > 0"),
+    (["robot.home_hand.th_j0=abc"], r"robot.home_hand.th_j0='abc': expected a finite number"),
+    (["~task.table_half"], r"task.table_half: missing"),   # the yaml (conf/task/_base.yaml) is its only default
+])
+def test_task_and_robot_keys_the_envs_index_are_checked(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        validate(compose("run", overrides), STAGE3, probe=False)
+
+
 def test_stage_groups_each_validate_their_own_keys(tmp_path):
     validate(compose("data_pipeline", [f"artifacts_dir={tmp_path}"]), STAGE1)
     validate(compose("predictor_train", [f"artifacts_dir={tmp_path}"]), STAGE2)

@@ -87,9 +87,9 @@ def test_manager_weights_logs_and_errors():
     log = mgr.reset(torch.tensor([0]))
     assert log["Episode_Reward/near"].item() == pytest.approx(5.0)
     with pytest.raises(ConfigError, match="cannot import"):
-        rewards.RewardManager(env, {"terms": {"x": {"func": "envs.rewards:nope", "weight": 1}}})
+        rewards.RewardManager(env, {"scale": 1.0, "terms": {"x": {"func": "envs.rewards:nope", "weight": 1}}})
     with pytest.raises(ConfigError, match="bad params"):
-        rewards.RewardManager(env, {"terms": {"x": {"func": "envs.rewards:near_goal", "weight": 1,
+        rewards.RewardManager(env, {"scale": 1.0, "terms": {"x": {"func": "envs.rewards:near_goal", "weight": 1,
                                                     "params": {"zz": 1}}}})
     with pytest.raises(ConfigError, match="no terms"):
-        rewards.RewardManager(env, {"terms": {}})
+        rewards.RewardManager(env, {"scale": 1.0, "terms": {}})

@@ -111,6 +111,12 @@ TASK = [
     Pos("task.success_tolerance", **OPT), F("task.lift_height", 0.0, **OPT),
     F("task.randomize.arm_noise", 0.0, **OPT), Fs("task.randomize.friction_scale", 0.0, length=2, lo_open=True, **OPT),
     Fs("task.randomize.mass_scale", 0.0, length=2, lo_open=True, **OPT),
+    Pos("task.cell", **OPT), F("task.jitter", 0.0, **OPT),                       # grasp_lift_clutter
+    Fs("task.bin_inner_half", 0.0, length=2, lo_open=True, **OPT), Pos("task.bin_height", **OPT),   # lift_throw
+    Fs("task.bin_low", length=2, **OPT), Fs("task.bin_high", length=2, **OPT), F("task.goal_above", **OPT),
+    Pos("task.rest_speed", **OPT),
+    Pos("task.success_opening", **OPT), Fs("task.cabinet.pos", length=2, **OPT), F("task.cabinet.yaw", **OPT),   # cabinet
+    *[Pos(f"task.cabinet.{k}", **OPT) for k in ("width", "height", "depth", "drawer_height", "travel")],
     *[r for g in _TERMS for r in (S(f"task.{g}.*.func"), F(f"task.{g}.*.weight"))],
 ]
 
@@ -129,7 +135,7 @@ ROBOT = [
     C("robot.name", "allegro", "xhand", "svh", "custom"), Pos("robot.arm_speed"), Pos("robot.max_lr"),
     S("robot.palm_body"), Fs("robot.base_pos", length=3, **OPT), Fs("robot.base_quat", length=4, **OPT),
     Fs("robot.home_arm", length=7, **OPT), F("robot.hand_gains.*", 0.0, **OPT), B("robot.coupled", **OPT),
-    S("robot.mjcf", **OPT),
+    S("robot.mjcf", **OPT), F("robot.home_hand.*", **OPT), F("robot.home_qpos.*", **OPT),
 ]
 
 _TRACK = "reward.terms.track"

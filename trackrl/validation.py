@@ -159,9 +159,10 @@ def _cross_checks(c: dict, groups: set[str]) -> list[str]:
             v = _value_at_or_none(task, key)
             if _pair(v) and v[0] > v[1]:
                 out.append(f"task.{key}={v}: expected [low, high] with low <= high")
-        lo, hi = task.get("spawn_low"), task.get("spawn_high")
-        if _pair(lo) and _pair(hi) and any(a > b for a, b in zip(lo, hi)):
-            out.append(f"task.spawn_low={lo}: expected <= task.spawn_high={hi} in each coordinate")
+        for low, high in (("spawn_low", "spawn_high"), ("bin_low", "bin_high")):
+            lo, hi = task.get(low), task.get(high)
+            if _pair(lo) and _pair(hi) and any(a > b for a, b in zip(lo, hi)):
+                out.append(f"task.{low}={lo}: expected <= task.{high}={hi} in each coordinate")
     agent = c.get("agent") or {}
     if {"agent", "task"} <= groups and _ints(task.get("num_points")):   # PointNet reshapes by num_points
         for net in ("actor", "critic"):

@@ -19,7 +19,7 @@ from trackrl.errors import ConfigError
 
 def make_robot(cfg: dict) -> RobotSpec:
     where = "conf/robot/custom.yaml"
-    raw = cfg.get("mjcf")
+    raw = cfg["mjcf"]   # conf/robot/custom.yaml: ??? until given
     if raw in (None, "", "???"):
         raise ConfigError(f"{where}: robot.mjcf is required (robot=custom robot.mjcf=<path to MJCF>)")
     path = Path(str(raw)).expanduser()
@@ -37,7 +37,7 @@ def make_robot(cfg: dict) -> RobotSpec:
         model = spec.compile()
     except Exception as e:
         raise ConfigError(f"robot.mjcf={str(path)!r} failed to compile: {e}") from None
-    arm = [str(j) for j in cfg.get("arm_joints", [])]
+    arm = [str(j) for j in cfg["arm_joints"]]
     joints = [model.joint(i).name for i in range(model.njnt)
               if int(model.jnt_type[i]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))]
     missing = [j for j in arm if j not in joints]
@@ -51,13 +51,13 @@ def make_robot(cfg: dict) -> RobotSpec:
         raise ConfigError(f"robot.mjcf={str(path)!r}: needs a body named 'arm_base' (the arm base "
                           "under the world body)")
     base = model.body("arm_base")
-    home = {j: 0.0 for j in joints} | {str(k): float(v) for k, v in (cfg.get("home_qpos") or {}).items()}
+    home = {j: 0.0 for j in joints} | {str(k): float(v) for k, v in cfg["home_qpos"].items()}
     return RobotSpec(
-        name="custom", keypoints=parse_keypoints(cfg.get("keypoints") or [], where),
+        name="custom", keypoints=parse_keypoints(cfg["keypoints"], where),
         arm_joints=arm, hand_joints=[j for j in joints if j not in arm],
         arm_actuators=[a for a in acts if act_joint.get(a) in arm],
         hand_actuators=[a for a in acts if act_joint.get(a) not in arm],
         arm_speed=float(cfg["arm_speed"]), home_qpos=home,
         base_pos=tuple(float(v) for v in base.pos), base_quat=tuple(float(v) for v in base.quat),
-        palm_body=str(cfg.get("palm_body", "palm")), builder=builder,
+        palm_body=str(cfg["palm_body"]), builder=builder,
         source=str(path))

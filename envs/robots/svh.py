@@ -48,7 +48,7 @@ def _j(name, axis=FLEX, offset=0.0):
 
 def add_hand(spec: mujoco.MjSpec, mount: mujoco.MjsBody, cfg: dict) -> None:
     gains = dict(cfg["hand_gains"])
-    coupled = bool(cfg.get("coupled", True))
+    coupled = bool(cfg["coupled"])
     act = (lambda names: [n in LEADERS for n in names]) if coupled else (lambda names: None)
     palm = mount.add_body(name="palm", pos=[0, 0, 0.005])
     palm.gravcomp = 1.0
@@ -114,7 +114,7 @@ def chain_torque_factor(leader: str) -> float:
 
 
 def make_robot(cfg: dict):
-    couplings = COUPLINGS if cfg.get("coupled", True) else ()
+    couplings = COUPLINGS if cfg["coupled"] else ()
     return xarm7.arm_hand_robot(cfg, add_hand, source="envs/robots/svh.py", couplings=couplings,
                                 box_grasp=GRASP)
 

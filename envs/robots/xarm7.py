@@ -73,9 +73,9 @@ def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: di
     """
     from envs.robots.spec import RobotSpec, parse_keypoints
 
-    where = f"conf/robot/{cfg.get('name')}.yaml"
+    where = f"conf/robot/{cfg['name']}.yaml"
     base_pos = tuple(float(v) for v in cfg["base_pos"])
-    base_quat = tuple(float(v) for v in cfg.get("base_quat", (1, 0, 0, 0)))
+    base_quat = tuple(float(v) for v in cfg["base_quat"])
 
     def builder() -> mujoco.MjSpec:
         spec = mujoco.MjSpec()
@@ -94,7 +94,7 @@ def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: di
     home_arm = [float(v) for v in cfg["home_arm"]]
     if len(home_arm) != len(JOINTS):
         raise _config_error(f"{where}: robot.home_arm needs {len(JOINTS)} angles, got {len(home_arm)}")
-    hand_home = {str(k): float(v) for k, v in (cfg.get("home_hand") or {}).items()}
+    hand_home = {str(k): float(v) for k, v in cfg["home_hand"].items()}
     unknown = sorted(set(hand_home) - set(joints))
     if unknown:
         raise _config_error(f"{where}: robot.home_hand names joints {unknown} the hand does not have")
@@ -104,7 +104,7 @@ def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: di
         arm_joints=list(JOINTS), hand_joints=[j for j in joints if j not in JOINTS],
         arm_actuators=[a for a in acts if a in JOINTS], hand_actuators=[a for a in acts if a not in JOINTS],
         arm_speed=float(cfg["arm_speed"]), home_qpos=home, base_pos=base_pos, base_quat=base_quat,
-        palm_body=str(cfg.get("palm_body", "palm")), builder=builder, couplings=list(couplings),
+        palm_body=str(cfg["palm_body"]), builder=builder, couplings=list(couplings),
         source=source, box_grasp=box_grasp)
 
 

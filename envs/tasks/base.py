@@ -26,7 +26,6 @@ permutation per episode when O > 1, so the policy must find the target by its la
 from __future__ import annotations
 
 import functools
-import math
 
 import numpy as np
 import torch
@@ -68,7 +67,7 @@ class Task:
         self.success = torch.zeros_like(self.lifted)
         self.hold = torch.zeros(n, dtype=torch.long, device=dev)
         self.cloud_order = torch.arange(o, device=dev).repeat(n, 1)
-        self.hold_steps = max(1, int(round(float(self.cfg.get("hold_seconds", 0.0)) / env.control_dt)))
+        self.hold_steps = max(1, int(round(float(self.cfg["hold_seconds"]) / env.control_dt)))
 
     def reset(self, env, ids: torch.Tensor) -> None:
         self.hold[ids] = 0
@@ -83,13 +82,12 @@ class ObjectTask(Task):
 
     def __init__(self, cfg: dict):
         super().__init__(cfg)
-        self.assets = scene.object_assets(cfg.get("objects"), int(cfg.get("num_points", 100)),
-                                          int(cfg.get("cloud_seed", 0)),
-                                          int(cfg.get("hull_max_vertices", 64)))
-        self.collision = str(cfg.get("collision", "hull"))
+        self.assets = scene.object_assets(cfg["objects"], int(cfg["num_points"]), int(cfg["cloud_seed"]),
+                                          int(cfg["hull_max_vertices"]))
+        self.collision = str(cfg["collision"])
 
     def build(self, spec) -> None:
-        scene.add_table(spec, self.cfg.get("table_half", (0.5, 0.5)))
+        scene.add_table(spec, self.cfg["table_half"])
         scene.add_objects(spec, self.assets, self.num_objects, self.collision)
 
     def bind(self, env) -> None:
@@ -112,10 +110,9 @@ class ObjectTask(Task):
         self.choice = torch.zeros(env.num_envs, self.num_objects, dtype=torch.long, device=dev)
         self.cloud_local = self.points[self.choice]
         self.base_friction = env.model_view("geom_friction")[0, self.geom_ids].clone()
-        self.goal_height = float(self.cfg.get("goal_height", 0.45))
-        self.tolerance = float(self.cfg.get("success_tolerance", 0.1))
-        self.lift_height = float(self.cfg.get("lift_height", 0.1))
-        self.table_half = torch.tensor(self.cfg.get("table_half", (0.5, 0.5)), device=dev)
+        self.tolerance = float(self.cfg["success_tolerance"])
+        self.lift_height = float(self.cfg["lift_height"])
+        self.table_half = torch.tensor(self.cfg["table_half"], device=dev)
 
     # ----------------------------------------------------------------- reset
     def sample_choice(self, env, n: int) -> torch.Tensor:
@@ -130,12 +127,12 @@ class ObjectTask(Task):
         low, high = self.cfg["spawn_low"], self.cfg["spawn_high"]
         if self.num_objects == 1:
             return _uniform(low, high, (n, 1), env.gen, env.device)
-        cell = float(self.cfg.get("cell", 0.15))
+        cell = float(self.cfg["cell"])
         xs = torch.arange(low[0], high[0] + 1e-6, cell, device=env.device)
         ys = torch.arange(low[1], high[1] + 1e-6, cell, device=env.device)
         grid = torch.stack(torch.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
         pick = torch.rand(n, len(grid), generator=env.gen, device=env.device).argsort(1)[:, :self.num_objects]
-        jitter = float(self.cfg.get("jitter", 0.02))
+        jitter = float(self.cfg["jitter"])
         return grid[pick] + _uniform([-jitter] * 2, [jitter] * 2, (n, self.num_objects), env.gen, env.device)
 
     def reset(self, env, ids: torch.Tensor) -> None:
@@ -148,7 +145,7 @@ class ObjectTask(Task):
         env.write_object_variants(ids, self.geom_ids, self.body_list, self.variants, choice,
                                   self.base_friction)
         xy = self.sample_xy(env, n)
-        yaw_lo, yaw_hi = self.cfg.get("yaw_range", (-math.pi, math.pi))
+        yaw_lo, yaw_hi = self.cfg["yaw_range"]
         yaw = _uniform([yaw_lo], [yaw_hi], (n, self.num_objects), env.gen, env.device)[..., 0]
         for k in range(self.num_objects):
             a = self.qadr[k]
@@ -167,6 +164,11 @@ class ObjectTask(Task):
         self.target_init_pos[ids] = com
         self.goal_pos[ids] = self.goal_for(env, ids, com)
         self.update_state(env)
+
+    @property
+    def goal_height(self) -> float:
+        """The default goal's COM height: only tasks that keep :meth:`goal_for` need ``goal_height``."""
+        return float(self.cfg["goal_height"])
 
     def goal_for(self, env, ids, com):
         goal = com.clone()

@@ -23,13 +23,12 @@ class Cabinet(Task):
 
     def __init__(self, cfg: dict):
         super().__init__(cfg)
-        geo = {k: (tuple(v) if isinstance(v, list) else v) for k, v in cfg.get("cabinet", {}).items()}
+        geo = {k: (tuple(v) if isinstance(v, list) else v) for k, v in cfg["cabinet"].items()}
         self.geometry = scene.CabinetGeometry(**geo)
-        self.points = scene.handle_points(self.geometry, int(cfg.get("num_points", 100)),
-                                          int(cfg.get("cloud_seed", 0)))
+        self.points = scene.handle_points(self.geometry, int(cfg["num_points"]), int(cfg["cloud_seed"]))
 
     def build(self, spec) -> None:
-        scene.add_table(spec, self.cfg.get("table_half", (0.5, 0.5)))
+        scene.add_table(spec, self.cfg["table_half"])
         scene.add_cabinet(spec, self.geometry)
 
     def bind(self, env) -> None:
@@ -43,7 +42,7 @@ class Cabinet(Task):
         self.slide_axis = torch.tensor([-1.0, 0.0, 0.0], device=env.device)
         pts = torch.as_tensor(self.points, device=env.device)
         self.cloud_local = pts[None, None].expand(env.num_envs, 1, -1, -1).contiguous()
-        self.success_opening = float(self.cfg.get("success_opening", 0.32))
+        self.success_opening = float(self.cfg["success_opening"])
         self.drawer_opening = torch.zeros(env.num_envs, device=env.device)
         self.drawer_state = torch.zeros(env.num_envs, 2, device=env.device)   # opening (m), its velocity (m/s)
 

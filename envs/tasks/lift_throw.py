@@ -31,7 +31,7 @@ class LiftThrow(ObjectTask):
         self.bin_pos = torch.zeros(env.num_envs, 3, device=env.device)
         self.inner = torch.tensor(self.cfg["bin_inner_half"], device=env.device)
         self.bin_height = float(self.cfg["bin_height"])
-        self.goal_offset = torch.tensor([0.0, 0.0, self.bin_height + float(self.cfg.get("goal_above", 0.10))],
+        self.goal_offset = torch.tensor([0.0, 0.0, self.bin_height + float(self.cfg["goal_above"])],
                                         device=env.device)
 
     def reset(self, env, ids) -> None:
@@ -47,7 +47,7 @@ class LiftThrow(ObjectTask):
         rel = self.target_pos - self.bin_pos
         speed = torch.linalg.norm(self.object_linvel[:, 0], dim=-1)
         return ((rel[:, 0].abs() < self.inner[0]) & (rel[:, 1].abs() < self.inner[1])
-                & (rel[:, 2] < self.bin_height) & (speed < float(self.cfg.get("rest_speed", 0.1))))
+                & (rel[:, 2] < self.bin_height) & (speed < float(self.cfg["rest_speed"])))
 
     def update_state(self, env) -> None:
         super().update_state(env)
