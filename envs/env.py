@@ -201,7 +201,7 @@ class TrackEnv(VecEnv):
         self.arm_target = self.home_ctrl[: self.n_arm].repeat(self.num_envs, 1)
         self.prev_action = torch.zeros(self.num_envs, self.num_actions, device=dev)
         # randomisation is opt-in per kind: an absent one is none (noise 0, scale 1), not a default
-        # shadowing the yaml (cabinet and push_brick randomise the arm only)
+        # shadowing the yaml (cabinet randomises the arm only)
         dr = self.cfg["task"].get("randomize") or {}
         self.dr = {"arm_noise": float(dr.get("arm_noise", 0.0)),
                    "friction": tuple(dr.get("friction_scale", (1.0, 1.0))),
