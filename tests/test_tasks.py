@@ -113,6 +113,8 @@ def test_cabinet_open_beyond_limit_for_ten_steps():
     ("task.terminations.off_table.func=envs.tasks.base:no_such_term", "cannot import term func"),
     ("task.objects=[999_rubber_duck]", "valid objects: 002_master_chef_can"),
     ("task.objects=[]", "empty"),
+    ("~task.collision", r"task=grasp_lift: its yaml lacks \['collision'\].*conf/task/_base.yaml"),   # a shared key
+    ("~task.goal_height", r"lacks \['goal_height'\]"),                                           # its own
     ("num_envs=0", "at least one world"),
     ("device=cuda:3", "CUDA|device"),
     ("device=tpu", "not a device"),

@@ -32,6 +32,8 @@ import torch
 
 from envs.observations import quat_rotate
 from envs.tasks import scene
+from trackrl.errors import ConfigError
+
 
 @functools.lru_cache(maxsize=64)
 def _bounds(low: tuple, high: tuple, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
@@ -47,8 +49,15 @@ def _uniform(low, high, shape, gen, device):
 
 class Task:
     num_objects = 1
+    # the config keys the class indexes: the yaml holds their only value, so a task yaml that lacks
+    # one (say, a user's task without the shared defaults) is refused here by name, not a KeyError later
+    keys = ("name", "hold_seconds", "num_points", "cloud_seed", "table_half")
 
     def __init__(self, cfg: dict):
+        missing = [k for k in self.keys if k not in cfg]
+        if missing:
+            raise ConfigError(f"task={cfg.get('name')}: its yaml lacks {missing} (keys tasks share come from "
+                              "conf/task/_base.yaml or _objects.yaml in the task yaml's defaults list)")
         self.cfg = cfg
         self.name = cfg["name"]
 
@@ -79,6 +88,8 @@ class Task:
 
 class ObjectTask(Task):
     """Objects on the table (grasp_lift, clutter, throw): slot 0 is the target."""
+    keys = Task.keys + ("objects", "collision", "hull_max_vertices", "spawn_low", "spawn_high", "yaw_range",
+                        "success_tolerance", "lift_height")
 
     def __init__(self, cfg: dict):
         super().__init__(cfg)

@@ -20,6 +20,7 @@ from envs.tasks.base import Task
 
 class Cabinet(Task):
     num_objects = 1
+    keys = Task.keys + ("cabinet", "success_opening")
 
     def __init__(self, cfg: dict):
         super().__init__(cfg)

@@ -14,6 +14,7 @@ from envs.tasks.base import ObjectTask
 
 class GraspLift(ObjectTask):
     num_objects = 1
+    keys = ObjectTask.keys + ("goal_height",)
 
 
 def make_task(cfg: dict) -> GraspLift:

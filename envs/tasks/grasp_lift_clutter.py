@@ -14,6 +14,7 @@ from envs.tasks.base import ObjectTask
 
 class GraspLiftClutter(ObjectTask):
     num_objects = 3
+    keys = ObjectTask.keys + ("goal_height", "cell", "jitter")
 
 
 def make_task(cfg: dict) -> GraspLiftClutter:

@@ -20,6 +20,7 @@ from envs.tasks.base import ObjectTask, _uniform
 
 class LiftThrow(ObjectTask):
     num_objects = 1
+    keys = ObjectTask.keys + ("bin_inner_half", "bin_height", "bin_low", "bin_high", "goal_above", "rest_speed")
 
     def build(self, spec) -> None:
         super().build(spec)
