@@ -20,6 +20,7 @@ from envs.tasks.base import ObjectTask, _uniform
 
 class LiftThrow(ObjectTask):
     num_objects = 1
+    keys = ObjectTask.keys + ("bin_inner_half", "bin_height", "bin_low", "bin_high", "goal_above", "rest_speed")
 
     def build(self, spec) -> None:
         super().build(spec)
@@ -31,7 +32,7 @@ class LiftThrow(ObjectTask):
         self.bin_pos = torch.zeros(env.num_envs, 3, device=env.device)
         self.inner = torch.tensor(self.cfg["bin_inner_half"], device=env.device)
         self.bin_height = float(self.cfg["bin_height"])
-        self.goal_offset = torch.tensor([0.0, 0.0, self.bin_height + float(self.cfg.get("goal_above", 0.10))],
+        self.goal_offset = torch.tensor([0.0, 0.0, self.bin_height + float(self.cfg["goal_above"])],
                                         device=env.device)
 
     def reset(self, env, ids) -> None:
@@ -47,7 +48,7 @@ class LiftThrow(ObjectTask):
         rel = self.target_pos - self.bin_pos
         speed = torch.linalg.norm(self.object_linvel[:, 0], dim=-1)
         return ((rel[:, 0].abs() < self.inner[0]) & (rel[:, 1].abs() < self.inner[1])
-                & (rel[:, 2] < self.bin_height) & (speed < float(self.cfg.get("rest_speed", 0.1))))
+                & (rel[:, 2] < self.bin_height) & (speed < float(self.cfg["rest_speed"])))
 
     def update_state(self, env) -> None:
         super().update_state(env)
