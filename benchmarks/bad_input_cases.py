@@ -130,26 +130,24 @@ def in_output(*needles: str) -> Callable:
     return check
 
 
-def _labels_with_nan(work: Work, name: str) -> Path:
+def _dataset_with(work: Work, name: str, file: str, key: str, index: tuple, value: float) -> Path:
+    """A copy of the DexYCB fixture whose ``file`` has ``value`` written into ``key[index]``."""
     root = work.copy_dataset(name)
-    lab = work.one(root, "labels_000003.npz")
-    with np.load(lab) as z:
+    path = work.one(root, file)
+    with np.load(path) as z:
         arrays = {k: z[k] for k in z.files}
-    arrays["joint_3d"] = arrays["joint_3d"].copy()
-    arrays["joint_3d"][0, 4, 1] = np.nan
-    np.savez(lab, **arrays)
+    arrays[key] = arrays[key].copy()
+    arrays[key][index] = value
+    np.savez(path, **arrays)
     return root
+
+
+def _labels_with_nan(work: Work, name: str) -> Path:
+    return _dataset_with(work, name, "labels_000003.npz", "joint_3d", (0, 4, 1), np.nan)
 
 
 def _pose_with_nan(work: Work) -> Path:
-    root = work.copy_dataset("nan_pose")
-    pose = work.one(root, "pose.npz")
-    with np.load(pose) as z:
-        arrays = {k: z[k] for k in z.files}
-    arrays["pose_y"] = arrays["pose_y"].copy()
-    arrays["pose_y"][2, 0, 5] = np.inf
-    np.savez(pose, **arrays)
-    return root
+    return _dataset_with(work, "nan_pose", "pose.npz", "pose_y", (2, 0, 5), np.inf)
 
 
 def _hydra_record(folder: Path) -> dict:
