@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,6 +72,37 @@ def _refuse_other_config(mine: dict, theirs, what: str) -> None:
         raise ConfigError(f"resume=auto: {what} belongs to another config (differs in {shown}); "
                           f"resume=true continues it with this config, resume=false starts over in "
                           f"this folder, or choose another hydra.run.dir")
+
+
+RECORD = ".hydra"              # Hydra's record of a launch (config.yaml, hydra.yaml, overrides.yaml)
+RECORD_KEPT = ".hydra.accepted"  # the record of the last launch the run accepted
+
+
+def keep_record(run_dir: Path) -> None:
+    """Copy the launch record of an accepted launch aside (temp folder + rename: never half-copied).
+
+    A relaunch of a sweep job (``-m``) gets its ``.hydra/`` rewritten by Hydra before the job starts
+    (:mod:`runners.relaunch` guards single runs before Hydra); if the job then refuses the relaunch,
+    :func:`restore_record` puts the accepted record back."""
+    src, dst = run_dir / RECORD, run_dir / RECORD_KEPT
+    if not src.is_dir():
+        return
+    tmp = run_dir / f"{RECORD_KEPT}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(src, tmp)            # copy2: contents and modification times
+    shutil.rmtree(dst, ignore_errors=True)
+    os.replace(tmp, dst)
+
+
+def restore_record(run_dir: Path) -> None:
+    """After a refused launch: the record of the last accepted one back in ``.hydra/`` (if kept)."""
+    kept = run_dir / RECORD_KEPT
+    if not kept.is_dir():
+        return
+    for f in kept.iterdir():
+        tmp = run_dir / RECORD / f"{f.name}.tmp"
+        shutil.copy2(f, tmp)
+        os.replace(tmp, run_dir / RECORD / f.name)
 
 
 def plan(mode, run_dir: Path, config: dict) -> ResumePlan:

@@ -244,16 +244,23 @@ def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | N
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
     ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None)."""
     started = time.time()
-    c = validate(cfg, STAGE3)   # types, ranges, NaN, writable artifacts_dir: before any work
-    check_predictor_config(c)   # the Π_h that stage 2 would train fits the task: before training it
     rank = rank or RankInfo.from_env()
-    run_dir = Path(run_dir or c.get("run_dir") or "outputs/run/manual").absolute()
-    check_writable(run_dir, "hydra.run.dir")
-    device = resolve_device(str(c["device"]), rank)
+    run_dir = Path(run_dir or cfg.get("run_dir") or "outputs/run/manual").absolute()
+    try:
+        c = validate(cfg, STAGE3)   # types, ranges, NaN, writable artifacts_dir: before any work
+        check_predictor_config(c)   # the Π_h that stage 2 would train fits the task: before training it
+        check_writable(run_dir, "hydra.run.dir")
+        device = resolve_device(str(c["device"]), rank)
+        plan = resume.plan(c["resume"], run_dir, c)   # before any expensive work
+    except ConfigError:
+        if rank.is_writer:
+            resume.restore_record(run_dir)   # a refused sweep relaunch leaves the run's record as it was
+        raise
+    if rank.is_writer:
+        resume.keep_record(run_dir)
     if rank.distributed and device.startswith("cuda"):  # a bare "cuda" tensor is this rank's GPU, not GPU 0
         torch.cuda.set_device(device)
     setup_torch(device)
-    plan = resume.plan(c["resume"], run_dir, c)   # before any expensive work
     if plan.finished is not None:
         return _finished(plan.finished, run_dir, rank)
 

@@ -31,6 +31,16 @@ def test_multirun_gives_one_folder_and_run_mcap_per_job(tmp_path):
         assert list((tmp_path / job).glob("events.out.tfevents.*")) and (tmp_path / job / "model_0.pt").exists()
     assert "TensorBoard:" in p.stdout
 
+    # A sweep launched again into the same folder with another config: Hydra rewrites each job's
+    # .hydra/ before the job can refuse; the refused job puts the run's own record back.
+    job = tmp_path / "0-dense-seed0"
+    record = {f.name: f.read_bytes() for f in sorted((job / ".hydra").iterdir())}
+    p = _run(["-m", "reward=dense", "seed=0", *TINY, "agent.actor.hidden_dims=[16,16]",
+              f"hydra.sweep.dir={tmp_path}"], root)
+    assert p.returncode != 0 and "belongs to another config" in p.stderr and "Traceback" not in p.stderr
+    assert {f.name: f.read_bytes() for f in sorted((job / ".hydra").iterdir())} == record
+    assert b"hidden_dims=[16,16]" not in (job / ".hydra" / "overrides.yaml").read_bytes().replace(b"'", b"")
+
 
 def test_cli_errors_are_one_line(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
