@@ -59,11 +59,13 @@ else
     phase warm_kernels python benchmarks/env_speed.py --device cuda --num-envs 64 --steps 2 --warmup 2 \
         --tasks grasp_lift --robots allegro
 fi
-ppo() {  # ppo REWARD EXTRA_OVERRIDES...
-    local r=$1; shift
-    phase "ppo_$r" python -m trackrl.run scale=gpu reward="$r" num_envs="$worlds" agent.max_minutes="$minutes" \
-        agent.max_iterations=100000 hydra.run.dir="$res/run-$r" ${PPO_ARGS:-} "$@"
+run_ppo() {  # run_ppo NAME REWARD EXTRA_OVERRIDES...: one PPO run, its log ppo_NAME, its folder run-NAME
+    local name=$1 r=$2; shift 2
+    # shellcheck disable=SC2086  # PPO_ARGS is meant to split on spaces
+    phase "ppo_$name" python -m trackrl.run scale=gpu reward="$r" num_envs="$worlds" agent.max_minutes="$minutes" \
+        agent.max_iterations=100000 hydra.run.dir="$res/run-$name" ${PPO_ARGS:-} "$@"
 }
+ppo() { run_ppo "$1" "$@"; }  # ppo REWARD EXTRA_OVERRIDES...: named after its reward
 ppo dense &
 p_dense=$!
 ppo task &
@@ -74,9 +76,7 @@ if [ -n "${EXTRA_RUNS:-}" ]; then
     for spec in "${extra_runs[@]}"; do
         name=${spec%%=*}; rest=${spec#*=}; rew=${rest%% *}; over=${rest#"$rew"}
         # shellcheck disable=SC2086  # the overrides are meant to split on spaces
-        phase "ppo_$name" python -m trackrl.run scale=gpu reward="$rew" num_envs="$worlds" \
-            agent.max_minutes="$minutes" agent.max_iterations=100000 hydra.run.dir="$res/run-$name" \
-            ${PPO_ARGS:-} $over &
+        run_ppo "$name" "$rew" $over &
         p_extra+=("$!")
     done
 fi
