@@ -27,8 +27,19 @@ rsl-rl concatenates each group into one flat [N, D] tensor, so there are three k
     goal position (3)                                                                          3
     then the task's own critic terms (``observations.critic``; cabinet: drawer opening and its
     velocity, 2)
-    Dc = 13 O + 8 + the task terms' widths.  (The PPO stage feeds the critic ``[policy, critic]``
-    and the cloud.)
+    then what the reward remembers (:func:`critic_state`): the episode time log(1 + t/10) (t in
+    control steps), the lifted flag, the task's ``critic_state()`` (hold fraction; object tasks: the
+    target's initial COM) and every stateful reward term's ``critic_state()`` in the preset's order
+    (dense: closest fingertip distances so far, lift bonus paid, closest goal distance so far;
+    ours: Π_h's prediction for the next step relative to the fingertips now, which r_track will be
+    measured against)
+    Dc = 13 O + 8 + the task terms' widths + 2 + the task's and terms' state widths.  (The PPO stage
+    feeds the critic ``[policy, critic]`` and the cloud.)
+    Why: a reward that pays against per-episode memory (records, one-time bonuses, hold counters)
+    makes the return depend on that memory; a critic blind to it averages over it, its value then
+    rises with the distance to the object (far states early in an episode still have approach reward
+    to come), and γV(s') - V(s) pays the policy for moving away — the IsaacGymEnvs AllegroKuka env
+    and the released trackr env give their critics the same items.
 
 A task term is ``f(env, **params) -> [N, D]`` named in the task yaml as
 ``{func: "module:attr", params: {...}, unit: "..."}`` (``unit`` documents the policy layout that the
@@ -107,17 +118,26 @@ def cloud_obs(env) -> torch.Tensor:
     return torch.gather(env.object_clouds, 1, order).reshape(env.num_envs, -1)
 
 
+def critic_state(env) -> torch.Tensor:
+    """[N, 2 + D]: episode time, lifted flag, then the task's and the stateful reward terms' memory."""
+    t = env.task
+    time = torch.log1p(env.episode_length_buf.float() / 10.0)[:, None]
+    parts = [time, t.lifted.float()[:, None], t.critic_state()]
+    parts += [term.critic_state() for _, term in env.rewards.stateful]
+    return torch.cat(parts, dim=-1)
+
+
 def critic_obs(env) -> torch.Tensor:
     t = env.task
     per_obj = torch.cat([t.object_pos, t.object_quat, t.object_linvel, t.object_angvel], dim=-1)
     return torch.cat([per_obj.reshape(env.num_envs, -1), t.fingertip_dist, t.goal_pos]
-                     + [term(env) for term in env.task_obs["critic"]], dim=-1)
+                     + [term(env) for term in env.task_obs["critic"]] + [critic_state(env)], dim=-1)
 
 
 def observation_sizes(env) -> dict[str, int]:
     o, p = env.object_clouds.shape[1:3]
     return {"policy": sum(w for _, w, _ in policy_layout(env)), "cloud": o * p * 3,
-            "critic": 13 * o + 8 + sum(t.width for t in env.task_obs["critic"])}
+            "critic": 13 * o + 8 + sum(t.width for t in env.task_obs["critic"]) + critic_state(env).shape[1]}
 
 
 def compute_observations(env) -> TensorDict:

@@ -1,7 +1,11 @@
 """Reward terms and the reward manager.
 
 A term is a plain function ``f(env, **params) -> Tensor[N]`` or, when it keeps per-world state, a
-class instantiated as ``Term(env, **params)``, called as ``term(env)``, with ``reset(env_ids)``.
+class instantiated as ``Term(env, **params)``, called as ``term(env)``, with ``reset(env_ids)`` and
+``critic_state() -> Tensor[N, D]``: what the term remembers, which the env appends to the critic's
+observation (:func:`envs.observations.critic_state`). A term's reward can depend on that memory (the
+closest distance so far, whether a bonus was paid), so a critic that does not see it cannot tell two
+worlds apart whose future rewards differ; the env refuses a term with ``reset`` but no ``critic_state``.
 The reward is ``scale * sum_i weight_i * term_i(env)``. Config (``conf/reward/<preset>.yaml``)::
 
     reward:
@@ -48,6 +52,14 @@ def handle_grasp(env, radius: float = 0.05) -> torch.Tensor:
     return close.float().sum(-1) / env.keypoint_rewarded.float().sum()
 
 
+def reach(env, sigma: float = 0.1) -> torch.Tensor:
+    """Per-step approach reward 1 - tanh(d / sigma), d = mean distance of the rewarded fingertips to
+    the target (Isaac Lab dexsuite's position term): an option for staying near the object, which
+    the IsaacGymEnvs dense preset does not pay (its fingertip term pays only new records)."""
+    d = (env.task.fingertip_dist * env.keypoint_rewarded).sum(-1) / env.keypoint_rewarded.float().sum()
+    return 1.0 - torch.tanh(d / float(sigma))
+
+
 def drawer_open(env, limit: float = 0.32, bonus: float = 1.0) -> torch.Tensor:
     """The paper's cabinet task reward: x * (1 + bonus * [x >= limit]), x = drawer opening (m)."""
     x = env.task.drawer_opening
@@ -67,6 +79,9 @@ class _PerWorld:
 
     def reset(self, env_ids: torch.Tensor) -> None:
         self.last[env_ids] = self.current(self.env)[env_ids]
+
+    def critic_state(self) -> torch.Tensor:
+        return self.last.float().reshape(self.env.num_envs, -1)
 
 
 class GoalProgress(_PerWorld):
@@ -173,6 +188,13 @@ class RewardManager:
         self.episode_sums = torch.zeros(len(self.names), n, device=env.device)
         self.last_values = torch.zeros(len(self.names), n, device=env.device)
         self.env = env
+        self.stateful = []   # (name, term) of the terms that remember per-world state
+        for name, (term, _) in zip(self.names, self.terms):
+            if hasattr(term, "reset"):
+                if not callable(getattr(term, "critic_state", None)):
+                    raise ConfigError(f"reward.terms.{name}: {type(term).__name__} keeps per-world state "
+                                      "(it has reset) but declares none for the critic (critic_state)")
+                self.stateful.append((name, term))
 
     def compute(self, valid: torch.Tensor) -> torch.Tensor:
         """The weighted sum for this step; ``valid`` False zeroes a (non-finite) world's reward."""

@@ -170,6 +170,12 @@ class AdversarialReward:
             buf[env_ids] = self.env.keypoints[env_ids][:, None, self.slots]
             self.buf = buf
 
+    def critic_state(self) -> torch.Tensor:
+        """[N, (window-1) R 3]: the fingertips of the window's older steps relative to the newest — the
+        next step's style reward is D of them and the next fingertips."""
+        past = self.buf[:, 1:] - self.buf[:, -1:]
+        return past.reshape(self.env.num_envs, -1)
+
     def features(self, windows: torch.Tensor) -> torch.Tensor:
         return relative_windows(windows, self.scale)
 

@@ -38,6 +38,12 @@ The kept state lives in fixed buffers (written in place) that the graph and the 
 ``check_labels`` re-checks the goal labels against the vocabulary every step (a host sync); off by
 default, since :func:`check_predictor_fits` proved the env's label vocabulary equals the predictor's.
 
+The critic sees what r_track will be measured against (:meth:`TrackingReward.critic_state`, called
+by the env's critic observation after the step's resets): k̂ʰ_{t+1} − kʳ_t over the rewarded slots.
+That prediction is computed then, from the kept state t, and kept as the pending prediction that
+the next call uses — one decode step per control step either way (the decoder's KV cache advances
+once per call of ``inc.step``, so the prediction is never computed twice for one step).
+
 Each call also fills ``self.log`` (``extras["log"]`` keys): the r_track mean and the prediction error
 in mm (mean Euclidean distance over rewarded fingertips). With ``profile=True`` the predictor call is
 timed with CUDA-synchronised timers (``predict_seconds``, summed over calls).
@@ -169,7 +175,7 @@ class TrackingReward:
             self._take_pending()
             if env_ids.numel() != self.env.num_envs:
                 raise TrackrlError("TrackingReward.reset of some worlds while a prefetched Π_h prediction "
-                                   "is pending (reset them after env.step's reward, or set speed.pi_h_prefetch=false)")
+                                   "is pending (computed for the critic or prefetched: reset worlds inside env.step, after its reward)")
         self.inc.reset(env_ids)
         self._keep_state(env_ids)
 
@@ -196,6 +202,16 @@ class TrackingReward:
         self._stream.wait_stream(torch.cuda.current_stream(self.device))   # the kept state is written
         with torch.cuda.stream(self._stream):
             self._pending = self._predict()
+
+    def critic_state(self) -> torch.Tensor:
+        """[N, 3 R]: k̂ʰ_{t+1} − kʳ_t over the R rewarded slots (m) — the target of the next step's
+        r_track, seen by the critic (computed now if not prefetched; the next call uses it)."""
+        if self._pending is None:
+            self._pending = self._predict()
+        if self._stream is not None:   # prefetched on the side stream: wait for it here
+            torch.cuda.current_stream(self.device).wait_stream(self._stream)
+        delta = self._pending.to(self.env.keypoints.dtype) - self.env.keypoints
+        return delta[:, self._rewarded_ids].reshape(self.env.num_envs, -1)
 
     def _take_pending(self) -> torch.Tensor | None:
         out, self._pending = self._pending, None

@@ -80,9 +80,12 @@ def test_ours_run_writes_logs_checkpoints_and_run_mcap(straight, human_motion_ar
     assert set(art.meta.upstream) == {"predictor"}
     topics = art.topics()
     assert topics["/train/iteration"] == 4 and topics["/eval/scene"] == 3 and topics["/eval/objects"] == 3
-    last = list(art.messages("/train/iteration"))[-1]
+    rows = list(art.messages("/train/iteration"))
+    last = rows[-1]
     assert last["agent_steps"] == 4 * 4 * 4 and last["env_steps_per_s"] > 0
-    assert {"/track/r_track", "/track/pred_err_mm", "Episode_Reward/track", "Episode/success"} <= set(last["log"])
+    assert {"/track/r_track", "/track/pred_err_mm"} <= set(last["log"])
+    # episode keys appear in the iterations where episodes ended (random initial episode phases)
+    assert {"Episode_Reward/track", "Episode/success"} <= set().union(*(r["log"] for r in rows))
     assert last["log"]["/track/r_track"] < 0 and last["log"]["/track/pred_err_mm"] > 0
     ev = art.arrays("eval.npz")
     assert ev["fingertips"].shape == (3, 2, 5, 3) and ev["prediction"].shape == (3, 2, 5, 3)

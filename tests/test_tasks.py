@@ -79,19 +79,21 @@ def test_throw_success_when_resting_in_bin():
 
 
 def test_throw_policy_sees_the_bin_and_only_the_cabinet_critic_sees_a_drawer():
-    from envs.observations import observation_sizes, policy_layout
+    from envs.observations import critic_state, observation_sizes, policy_layout
 
     env = get_env("lift_throw")
     env.reset_all()
     assert policy_layout(env)[-1] == ("bin_pos", 3, "m, table frame: the bin's centre")
     assert torch.equal(env.get_observations()["policy"][:, -3:], env.task.bin_pos)
     assert env.task.bin_pos[0, :2].tolist() != env.task.bin_pos[1, :2].tolist()   # drawn per world
-    assert observation_sizes(env)["critic"] == 13 + 8 and not hasattr(env.task, "drawer_state")
+    memory = critic_state(env).shape[1]   # what the reward remembers, after the task's own terms
+    assert observation_sizes(env)["critic"] == 13 + 8 + memory and not hasattr(env.task, "drawer_state")
     cabinet = get_env("cabinet")
     cabinet.reset_all()
     critic = cabinet.get_observations()["critic"]
-    assert critic.shape[1] == observation_sizes(cabinet)["critic"] == 13 + 8 + 2
-    assert torch.equal(critic[:, -2:], cabinet.task.drawer_state) and cabinet.terminations == []
+    memory = critic_state(cabinet).shape[1]
+    assert critic.shape[1] == observation_sizes(cabinet)["critic"] == 13 + 8 + 2 + memory
+    assert torch.equal(critic[:, 21:23], cabinet.task.drawer_state) and cabinet.terminations == []
 
 
 def test_cabinet_open_beyond_limit_for_ten_steps():

@@ -13,6 +13,9 @@ in order:
     writing into the env's qpos / mocap / per-world model views — only those rows;
 ``update(env)`` after each control step: derived state (``object_pos`` ... ``near_goal``) and
     ``success`` (bool [N]); failures are the yaml's termination terms, time-outs are the env's.
+``critic_state()`` -> [N, D]: what the task remembers of the episode (the hold counter; object
+    tasks: the target's initial position, which ``lifted`` is measured from), appended to the
+    critic's observation like a stateful reward term's (:func:`envs.observations.critic_state`).
 
 State every task exposes for observations, rewards and logging (shapes with O object slots):
 ``object_pos/quat/linvel/angvel`` [N, O, 3/4/3/3] (slot 0 = target; positions are COMs),
@@ -84,6 +87,10 @@ class Task:
     def update(self, env) -> None:
         self.hold = torch.where(self.near_goal, self.hold + 1, torch.zeros_like(self.hold))
         self.success = self.hold >= self.hold_steps
+
+    def critic_state(self) -> torch.Tensor:
+        """[N, 1]: the hold counter as a fraction of the steps success needs."""
+        return (self.hold.float() / self.hold_steps)[:, None]
 
 
 class ObjectTask(Task):
@@ -201,6 +208,11 @@ class ObjectTask(Task):
         self.near_goal = self.goal_dist <= self.tolerance
         origin, quat = env.xpos[:, b], env.xquat[:, b]
         env.object_clouds = quat_rotate(quat[:, :, None], self.cloud_local) + origin[:, :, None]
+
+    def critic_state(self) -> torch.Tensor:
+        """[N, 4]: the hold fraction and the target's initial COM (``lifted`` and the lift reward
+        measure the height from it)."""
+        return torch.cat([super().critic_state(), self.target_init_pos], dim=-1)
 
     def off_table(self) -> torch.Tensor:
         p = self.object_pos
