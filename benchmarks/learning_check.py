@@ -16,10 +16,15 @@ each run (its ``run.mcap``) are printed, a row every ``--every`` iterations:
 ``return``        mean episode return (reward units after ``reward.scale``), ``V loss``, ``lr``,
                   ``std`` (mean action std).
 
-Goals (issue "make it learn"): under reward=dense the fingertip distance falls by >= 50 % from the
-first iterations to the last; under reward=ours the Π_h error falls and the fingertips move
-toward the object. The last lines print those two numbers per run. Runs that cannot learn on a
-2-core box in minutes (grasping, lifting) are the GPU's; this is the gate before spending GPU time.
+The gate (issue "make it learn, second push"), per run: the closest fingertip's distance at the
+end (mean over the last tenth of the iterations) <= ``--end-mm`` (120) and the farthest excursion
+after the first approach <= ``--excursion-mm`` (250). The first approach is the first iteration
+that gets halfway from the start (first iteration) to the closest the run ever came; the
+excursion is the largest distance of any iteration after it — a policy that reaches the object
+and swings away fails it even when it comes back by the end. The last lines print the gate per
+run and the exit status is 1 if any run fails it (``--no-gate``: 0 unless a run crashed). Runs
+that cannot learn on a 2-core box in minutes (grasping, lifting) are the GPU's; this is the gate
+before spending GPU time.
 """
 
 from __future__ import annotations
@@ -65,6 +70,17 @@ def _get(row: dict, key: str) -> float:
     return float("nan") if v is None else float(v)
 
 
+def swing(dist_mm: list[float]) -> dict:
+    """Start, best, first approach, farthest excursion after it and end (last tenth) of a fingertip curve."""
+    d = np.asarray(dist_mm, dtype=float)
+    start, best = d[0], np.nanmin(d)
+    half = start - 0.5 * (start - best)
+    approach = int(np.argmax(d <= half)) if np.any(d <= half) else len(d) - 1
+    k = max(1, len(d) // 10)
+    return {"start": start, "best": best, "approach_it": approach, "excursion": np.nanmax(d[approach:]),
+            "end": float(np.nanmean(d[-k:]))}
+
+
 def table(name: str, rows: list[dict], every: int) -> tuple[str, dict]:
     head = (f"{'it':>5} {'steps':>8} {'min':>5} {'fingertip mm':>12} {'track mm':>8} {'lifted %':>8} "
             f"{'success':>7} {'return':>9} {'V loss':>8} {'lr':>8} {'std':>5}")
@@ -87,8 +103,14 @@ def table(name: str, rows: list[dict], every: int) -> tuple[str, dict]:
     tr0, tr1 = first("/track/pred_err_mm"), last("/track/pred_err_mm")
     summary = {"fingertip_mm": (1000 * fd0, 1000 * fd1), "fingertip_drop": 1 - fd1 / fd0,
                "track_mm": (tr0, tr1), "iterations": len(rows), "agent_steps": rows[-1]["agent_steps"] if rows else 0}
+    change = 100 * summary["fingertip_drop"]
     lines.append(f"   first/last tenth: fingertip {1000 * fd0:.1f} -> {1000 * fd1:.1f} mm "
-                 f"({100 * summary['fingertip_drop']:.0f} % lower); Π_h error {tr0:.1f} -> {tr1:.1f} mm")
+                 f"({abs(change):.0f} % {'lower' if change >= 0 else 'higher'}); Π_h error {tr0:.1f} -> {tr1:.1f} mm")
+    sw = swing([1000 * _get(r, "Metrics/closest_fingertip_m") for r in rows]) if rows else None
+    summary["swing"] = sw
+    if sw:
+        lines.append(f"   swing: start {sw['start']:.0f} -> best {sw['best']:.0f} mm; first approach at it. "
+                     f"{sw['approach_it']}, farthest after it {sw['excursion']:.0f} mm; end {sw['end']:.0f} mm")
     return "\n".join(lines), summary
 
 
@@ -103,6 +125,9 @@ def main(argv=None) -> int:
     p.add_argument("--minibatch", type=int, default=640)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--every", type=int, default=10, help="print a row every this many iterations")
+    p.add_argument("--end-mm", type=float, default=120.0, help="gate: closest fingertip at the end <= this")
+    p.add_argument("--excursion-mm", type=float, default=250.0, help="gate: farthest after the first approach <= this")
+    p.add_argument("--no-gate", action="store_true", help="exit 0 whatever the gate says (diagnostic runs)")
     p.add_argument("--out", default=str(ROOT / "outputs" / "learning_check" / time.strftime("%Y-%m-%d_%H-%M-%S")))
     p.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run (after --)")
     args = p.parse_args(argv)
@@ -122,7 +147,7 @@ def main(argv=None) -> int:
         log = open(out / f"{r}.log", "w")
         procs[r] = (subprocess.Popen([sys.executable, "-m", "trackrl.run", *run_overrides(r, args, out)],
                                      cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT), log)
-    failed = []
+    failed, gate_failed = [], []
     for r, (proc, log) in procs.items():
         if proc.wait() != 0:
             failed.append(r)
@@ -134,9 +159,15 @@ def main(argv=None) -> int:
             print(f"== {r}: FAILED, see {out / (r + '.log')}")
             print("".join(open(out / f"{r}.log").readlines()[-15:]))
             continue
-        text, _ = table(f"reward={r}", curves_of(out / r), args.every)
+        text, summary = table(f"reward={r}", curves_of(out / r), args.every)
         print(text)
-    return 1 if failed else 0
+        sw = summary["swing"]
+        ok = sw is not None and sw["end"] <= args.end_mm and sw["excursion"] <= args.excursion_mm
+        if not ok:
+            gate_failed.append(r)
+        print(f"   gate (end <= {args.end_mm:.0f} mm, excursion <= {args.excursion_mm:.0f} mm): "
+              f"{'pass' if ok else 'FAIL'}")
+    return 1 if failed or (gate_failed and not args.no_gate) else 0
 
 
 if __name__ == "__main__":

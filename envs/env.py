@@ -203,7 +203,17 @@ class TrackEnv(VecEnv):
         # randomisation is opt-in per kind: an absent one is none (noise 0, scale 1), not a default
         # shadowing the yaml (cabinet randomises the arm only)
         dr = self.cfg["task"].get("randomize") or {}
-        self.dr = {"arm_noise": float(dr.get("arm_noise", 0.0)),
+        # arm reset noise: ``arm_noise`` rad on every joint, plus ``arm_noise_range`` x each joint's
+        # range drawn as IsaacGymEnvs' AllegroKuka does (default + frac * U[lower - default, upper -
+        # default]): worlds that start apart keep one critic slope from moving them all one way
+        arm = [m.joint(j) for j in r.arm_joints]
+        lower = torch.tensor([float(j.range[0]) for j in arm], device=dev)
+        upper = torch.tensor([float(j.range[1]) for j in arm], device=dev)
+        home = self.home_qpos[self.robot_qadr[: self.n_arm_joints]]
+        limited = torch.tensor([bool(m.jnt_limited[j.id]) for j in arm], device=dev)
+        self.arm_noise_low = torch.where(limited, lower - home, torch.zeros_like(home))
+        self.arm_noise_high = torch.where(limited, upper - home, torch.zeros_like(home))
+        self.dr = {"arm_noise": float(dr.get("arm_noise", 0.0)), "arm_noise_range": float(dr.get("arm_noise_range", 0.0)),
                    "friction": tuple(dr.get("friction_scale", (1.0, 1.0))),
                    "mass": tuple(dr.get("mass_scale", (1.0, 1.0)))}
 
@@ -290,6 +300,9 @@ class TrackEnv(VecEnv):
         q = self.home_qpos.repeat(len(ids), 1)
         noise = self.dr["arm_noise"] * (2 * torch.rand(len(ids), self.n_arm_joints, generator=self.gen,
                                                         device=self.device) - 1)
+        if self.dr["arm_noise_range"] > 0:
+            u = torch.rand(len(ids), self.n_arm_joints, generator=self.gen, device=self.device)
+            noise = noise + self.dr["arm_noise_range"] * (self.arm_noise_low + (self.arm_noise_high - self.arm_noise_low) * u)
         q[:, self.robot_qadr[: self.n_arm_joints]] += noise
         self.qpos[ids] = q
         ctrl = self.home_ctrl.repeat(len(ids), 1)

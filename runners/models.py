@@ -68,6 +68,7 @@ class PointNetMLPModel(MLPModel):
         num_points: int = 100,
         pointnet_dims: list[int] | tuple[int, ...] = (64, 64, 64),
         value_normalization: bool = False,
+        zero_mean_bias: bool = False,
     ) -> None:
         self.cloud_groups_cfg = list(cloud_groups)
         self.num_points = int(num_points)
@@ -90,6 +91,10 @@ class PointNetMLPModel(MLPModel):
         # reward units unless ``output_normalized`` is set — by runners.ppo for its update only.
         self.value_normalizer = EmpiricalNormalization(output_dim) if value_normalization else None
         self.output_normalized = False
+        if zero_mean_bias:   # the released code's actor starts with zero action means (rsl-rl: a random bias)
+            head = [m for m in self.mlp.modules() if isinstance(m, nn.Linear)][-1]
+            with torch.no_grad():
+                head.bias[:output_dim].zero_()
 
     def forward(self, obs: TensorDict, masks: torch.Tensor | None = None, hidden_state: HiddenState = None,
                 stochastic_output: bool = False) -> torch.Tensor:

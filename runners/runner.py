@@ -247,8 +247,13 @@ class TrackrlRunner(OnPolicyRunner):
                               f"set hydra.run.dir to the folder of the run to continue, or resume=false")
         path = Path(found[0])
         it = found[1] if found[1] is not None else int(CHECKPOINT_RE.search(path.name).group(1))
+        # a kept best model (runners/best_model.py) carries no optimiser state: Adam restarts
+        saved = found[2] if found[2] is not None else read_checkpoint(path)
+        load_cfg = None if "optimizer_state_dict" in saved else {"actor": True, "critic": True, "iteration": True}
+        if load_cfg is not None:
+            print(f"[trackrl] {path} holds no optimiser state: the optimiser starts afresh")
         try:
-            infos = self.load(str(path), map_location=str(self.device)) or {}
+            infos = self.load(str(path), load_cfg=load_cfg, map_location=str(self.device)) or {}
         except (RuntimeError, KeyError) as e:
             raise TrackrlError(f"{path}: checkpoint does not fit this config ({type(e).__name__}: {e})") from e
         self.logger.curves[:] = [r for r in infos.get("curves", []) if r["iteration"] <= it]  # type: ignore[attr-defined]

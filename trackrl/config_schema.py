@@ -87,7 +87,7 @@ AGENT = [
         S(f"agent.{m}.class_name"), Is(f"agent.{m}.hidden_dims", 1, min_length=1),
         C(f"agent.{m}.activation", *ACTIVATIONS), B(f"agent.{m}.obs_normalization"),
         I(f"agent.{m}.num_points", 1), Is(f"agent.{m}.pointnet_dims", 1, min_length=1))],
-    Pos("agent.actor.distribution_cfg.init_std"), C("agent.actor.distribution_cfg.std_type", "scalar", "log"),
+    B("agent.actor.zero_mean_bias", **OPT), Pos("agent.actor.distribution_cfg.init_std"), C("agent.actor.distribution_cfg.std_type", "scalar", "log"),
     B("agent.critic.value_normalization", **OPT),
     S("agent.algorithm.class_name"), Pos("agent.algorithm.learning_rate"),
     C("agent.algorithm.schedule", "adaptive", "fixed"), Pos("agent.algorithm.desired_kl", null=True),
@@ -109,7 +109,8 @@ TASK = [
     Fs("task.yaw_range", length=2, **OPT), C("task.collision", "hull", "box", **OPT),
     I("task.hull_max_vertices", 4, **OPT), F("task.goal_height", 0.0, **OPT),
     Pos("task.success_tolerance", **OPT), F("task.lift_height", 0.0, **OPT),
-    F("task.randomize.arm_noise", 0.0, **OPT), Fs("task.randomize.friction_scale", 0.0, length=2, lo_open=True, **OPT),
+    F("task.randomize.arm_noise", 0.0, **OPT), F("task.randomize.arm_noise_range", 0.0, 1.0, **OPT),
+    Fs("task.randomize.friction_scale", 0.0, length=2, lo_open=True, **OPT),
     Fs("task.randomize.mass_scale", 0.0, length=2, lo_open=True, **OPT),
     Pos("task.cell", **OPT), F("task.jitter", 0.0, **OPT),                       # grasp_lift_clutter
     Fs("task.bin_inner_half", 0.0, length=2, lo_open=True, **OPT), Pos("task.bin_height", **OPT),   # lift_throw

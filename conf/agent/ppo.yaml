@@ -20,6 +20,7 @@ actor:
   cloud_groups: [cloud]
   num_points: 100
   pointnet_dims: [64, 64, 64]
+  zero_mean_bias: false          # true: the action means' bias starts at 0 (released code; rsl-rl draws it)
   distribution_cfg:
     class_name: GaussianDistribution
     init_std: 1.0                # initial log-std 0

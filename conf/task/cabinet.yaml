@@ -15,6 +15,7 @@ observations:     # the task's own terms, appended to the env's groups (envs/obs
 terminations: {}  # none: the drawer cannot fail (time-out only)
 randomize:
   arm_noise: 0.05
+  arm_noise_range: 0.0    # + this fraction of each arm joint's range (IsaacGymEnvs AllegroKuka: 0.1)
 dense_terms:
   approach: {func: "envs.rewards:FingertipDelta", weight: 50.0}
   grasp_handle: {func: "envs.rewards:handle_grasp", weight: 1.0, params: {radius: 0.05}}

@@ -16,6 +16,7 @@ terminations:     # failures that end an episode, each logged as Episode/fail_<n
   off_table: {func: "envs.tasks.base:off_table"}
 randomize:
   arm_noise: 0.05        # rad, uniform on the arm's initial joints
+  arm_noise_range: 0.0    # + this fraction of each arm joint's range (IsaacGymEnvs AllegroKuka: 0.1)
   friction_scale: [0.8, 1.2]
   mass_scale: [0.8, 1.2]
 # AllegroKuka dense terms (docs/reference.md §2); weights as in IsaacGymEnvs.
