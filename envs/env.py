@@ -40,6 +40,7 @@ import warp as wp
 from rsl_rl.env import VecEnv
 
 from envs import observations, physics
+from envs.pregrasp import PregraspStarts
 from envs.rewards import RewardManager
 from envs.robots import load_robot
 from envs.tasks import scene
@@ -115,6 +116,8 @@ class TrackEnv(VecEnv):
         self.object_clouds = torch.zeros(self.num_envs, self.task.num_objects,
                                          self.task.cloud_local.shape[2], 3, device=self.device)
         self.episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        curriculum = c["task"].get("pregrasp") or {}   # optional, off in the paper presets (envs/pregrasp.py)
+        self.pregrasp = PregraspStarts(self, curriculum) if float(curriculum.get("fraction", 0.0)) > 0 else None
         self.reset_all()
         # the task's own observation and termination terms (its yaml), checked on the reset state
         self.task_obs = observations.bind_task_terms(self, c["task"]["observations"])
@@ -313,6 +316,8 @@ class TrackEnv(VecEnv):
         self.prev_action[ids] = 0.0
         self.episode_length_buf[ids] = 0
         self.task.reset(self, ids)
+        if self.pregrasp is not None:
+            self.pregrasp.apply(self, ids)
         # kinematics is a function of qpos only: other worlds' state is unchanged
         self._launch(self.kin_graph, lambda: mjw.fwd_kinematics(self.m, self.d))
         self._update_keypoints()
@@ -386,3 +391,6 @@ class TrackEnv(VecEnv):
             self._log[f"Episode/fail_{name}"] = failed[k, ids].float().mean()
         self._log["Episode/fail_timeout"] = time_out[ids].float().mean()
         self._log["Episode/length"] = self.episode_length_buf[ids].float().mean()
+        if self.pregrasp is not None:
+            self._log.pop("Episode/success_home", None)   # only when home starts ended this step
+            self._log.update(self.pregrasp.episodes_ended(ids, t.success))

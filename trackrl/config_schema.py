@@ -112,6 +112,8 @@ TASK = [
     F("task.randomize.arm_noise", 0.0, **OPT), F("task.randomize.arm_noise_range", 0.0, 1.0, **OPT),
     Fs("task.randomize.friction_scale", 0.0, length=2, lo_open=True, **OPT),
     Fs("task.randomize.mass_scale", 0.0, length=2, lo_open=True, **OPT),
+    F("task.pregrasp.fraction", 0.0, 1.0, **OPT), F("task.pregrasp.anneal_success", 0.0, 1.0, null=True, **OPT),
+    F("task.pregrasp.ema", 0.0, 1.0, **OPT),   # the reset curriculum (envs/pregrasp.py)
     Pos("task.cell", **OPT), F("task.jitter", 0.0, **OPT),                       # grasp_lift_clutter
     Fs("task.bin_inner_half", 0.0, length=2, lo_open=True, **OPT), Pos("task.bin_height", **OPT),   # lift_throw
     Fs("task.bin_low", length=2, **OPT), Fs("task.bin_high", length=2, **OPT), F("task.goal_above", **OPT),

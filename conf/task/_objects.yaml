@@ -10,3 +10,7 @@ hull_max_vertices: 64
 yaw_range: [-3.14159, 3.14159]  # rad, object yaw at spawn
 success_tolerance: 0.10  # m, COM-to-goal distance counted as "at the goal"
 lift_height: 0.10        # m above the resting COM height: "lifted"
+pregrasp:                # reset curriculum (envs/pregrasp.py): off in the paper's presets
+  fraction: 0.0          # of episodes starting hand-open around the object (conf/grasp_check/<robot>.yaml)
+  anneal_success: 0.5    # falls linearly to 0 as the success rate of home starts rises to this (null: fixed)
+  ema: 0.05              # weight of each step's ended episodes in that success average
