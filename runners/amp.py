@@ -171,9 +171,10 @@ class AdversarialReward:
             self.buf = buf
 
     def critic_state(self) -> torch.Tensor:
-        """[N, (window-1) R 3]: the fingertips of the window's older steps relative to the newest — the
-        next step's style reward is D of them and the next fingertips."""
-        past = self.buf[:, 1:] - self.buf[:, -1:]
+        """[N, (window-2) R 3]: the fingertips of the steps the next window keeps, relative to the newest
+        (which is the fingertips now, in the policy group) — the next style reward is D of these steps
+        and the next fingertips, and D sees windows relative to their own centroid."""
+        past = self.buf[:, 1:-1] - self.buf[:, -1:]
         return past.reshape(self.env.num_envs, -1)
 
     def features(self, windows: torch.Tensor) -> torch.Tensor:

@@ -96,6 +96,10 @@ def test_term_keeps_and_resets_per_world_windows():
     env.keypoints = torch.full((2, 5, 3), 0.7)
     term.reset(torch.tensor([0]))
     assert torch.allclose(term.buf[0], torch.full((3, 4, 3), 0.7)) and torch.allclose(term.buf[1, :, 0, 0], torch.tensor([0.1, 0.2, 0.3]))
+    # the critic sees the window's older steps relative to the newest: what the next style reward reads
+    state = term.critic_state()
+    assert state.shape == (2, 1 * 4 * 3) and torch.allclose(state[1], torch.full((12,), -0.1))
+    assert torch.count_nonzero(state[0]) == 0
     stats = term.update()                     # trains D on the 3 recorded steps x 2 worlds
     assert {"amp_disc", "amp_gp", "amp_d_human", "amp_d_policy"} <= set(stats) and term.replay_count == 6
     assert term.rollout == []
