@@ -22,12 +22,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+")
     p.add_argument("--models", default="models")
+    p.add_argument("--predictor", default=None, help="reward=ours: the run's predictor.mcap, kept beside it")
     p.add_argument("--note", default="", help="where and how the run was trained (card, date, command)")
     args = p.parse_args(argv)
     bad = 0
     for run in args.runs:
         try:
-            print(keep_best(run, args.models, args.note)[2])
+            print(keep_best(run, args.models, args.note, args.predictor)[2])
         except TrackrlError as e:
             print(f"error: {e}")
             bad += 1

@@ -9,6 +9,8 @@ resume, and its best policy so far is kept small enough to travel with the worki
                            curves; no optimiser state (a continuation restarts Adam: TrackrlRunner.resume)
         curve.csv          one row per iteration: agent steps, success, lifted, closest fingertip, return
         best.json          the score it was kept for, where it came from, when
+        predictor.mcap     reward=ours: the Π_h the run was trained with (when given), which
+                           ``trackrl.play`` then uses instead of looking the stage-2 cache up
 
 It is a run folder to ``trackrl.play`` (``python -m trackrl.play run=models/...``) and to
 ``trackrl.run`` (``hydra.run.dir=<a copy> resume=true`` continues it). :func:`keep_best` replaces it
@@ -62,9 +64,10 @@ def write_curve(path: Path, curves: list[dict]) -> None:
                         log.get("Metrics/closest_fingertip_m"), r.get("mean_return"), log.get("/track/pred_err_mm")])
 
 
-def keep_best(run_dir: str | os.PathLike, models_dir: str | os.PathLike = "models", note: str = "") -> tuple[Path, bool, str]:
-    """Copy ``run_dir``'s newest checkpoint into ``models_dir/<name>/`` if it scores higher than the
-    one kept there. Returns (folder, replaced, why)."""
+def keep_best(run_dir: str | os.PathLike, models_dir: str | os.PathLike = "models", note: str = "",
+              predictor: str | os.PathLike | None = None) -> tuple[Path, bool, str]:
+    """Copy ``run_dir``'s newest checkpoint (and ``predictor``, the run's Π_h artifact) into
+    ``models_dir/<name>/`` if it scores higher than the one kept there. Returns (folder, replaced, why)."""
     from runners.runner import newest_loadable_checkpoint
 
     run_dir = Path(run_dir)
@@ -95,6 +98,8 @@ def keep_best(run_dir: str | os.PathLike, models_dir: str | os.PathLike = "model
     slim["infos"] = {"config": config, "curves": curves}
     torch.save(slim, tmp / f"model_{it}.pt")
     write_curve(tmp / "curve.csv", curves)
+    if predictor is not None:
+        shutil.copyfile(predictor, tmp / "predictor.mcap")
     last = curves[-1]
     meta = {"score": list(new), "score_terms": ["success", "lifted", "-closest_fingertip_m"], "iteration": it,
             "agent_steps": last["agent_steps"], "from": str(run_dir), "device": config.get("device"),

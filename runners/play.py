@@ -93,20 +93,23 @@ def _checkpoint(run_dir: Path, given) -> Path:
 
 
 def _predictor_from_run(run_dir: Path, reward: dict) -> None:
-    """Point the tracking terms at the predictor artifact the run used, when run.mcap names one."""
+    """Point the tracking terms at the predictor artifact the run used: the folder's own
+    ``predictor.mcap`` (a kept model, runners/best_model.py), else the one run.mcap names."""
     from runners.train import tracking_terms
     from trackrl.artifacts import Artifact
 
-    try:
-        summary = next(Artifact(run_dir / "run.mcap", stage="run").messages("/run/summary"), {})
-    except ArtifactError:
-        return
-    path = summary.get("predictor_artifact")
+    path = run_dir / "predictor.mcap"
+    if not path.exists():
+        try:
+            summary = next(Artifact(run_dir / "run.mcap", stage="run").messages("/run/summary"), {})
+        except ArtifactError:
+            return
+        path = summary.get("predictor_artifact")
     if not path or not Path(path).exists():
         return
     for group, name in tracking_terms(reward):
         term = reward[group][name]
-        term["params"] = {**(term.get("params") or {}), "artifact": path}
+        term["params"] = {**(term.get("params") or {}), "artifact": str(path)}
 
 
 def _viewer(env, world: int):
