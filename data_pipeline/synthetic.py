@@ -40,6 +40,7 @@ import yaml
 from data_pipeline import frames
 from data_pipeline.schema import FINGERTIP_JOINTS, MAX_OBJECTS
 from data_pipeline.synthetic_motion import centred_mesh, episode
+from trackrl import atomic
 from trackrl.artifacts import cache_key
 from trackrl.errors import ConfigError
 from trackrl.objects import DEXYCB_OBJECTS
@@ -64,17 +65,18 @@ def ensure_dataset(source: dict, *, force: bool = False) -> tuple[Path, float]:
     if (out / "ground_truth.npz").is_file() and not force:
         return out, 0.0
     t0 = time.perf_counter()
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    generate(tmp, source["generator"], float(source["fps"]))
-    if out.exists() and force:
-        shutil.rmtree(out)
-    try:
-        os.replace(tmp, out)
-    except OSError:  # another process finished the same dataset first: use theirs
-        if not (out / "ground_truth.npz").is_file():
-            raise
-        shutil.rmtree(tmp, ignore_errors=True)
+    atomic.sweep_stale(out.parent, log.info)   # half-generated folders of killed runs (tens of MB each)
+    tmp = atomic.temp_path(out)
+    with atomic.cleaned(out, tmp):   # Ctrl-C or a full disk: the half-generated folder goes too
+        generate(tmp, source["generator"], float(source["fps"]))
+        if out.exists() and force:
+            shutil.rmtree(out)
+        try:
+            os.replace(tmp, out)
+        except OSError:  # another process finished the same dataset first: use theirs
+            if not (out / "ground_truth.npz").is_file():
+                raise
+            shutil.rmtree(tmp, ignore_errors=True)
     dt = time.perf_counter() - t0
     log.info("generated synthetic DexYCB-layout dataset in %.1f s -> %s", dt, out)
     return out, dt

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import io
 import os
-import uuid
 from pathlib import Path
 
 import numpy as np
 
 from envs.replay import HostReplay
+from trackrl.atomic import atomic_path
 from trackrl.errors import ConfigError
 from trackrl.foxglove import FINGERTIPS_RGBA, PREDICTION_RGBA
 
@@ -94,8 +94,7 @@ def write_mp4(path: str | os.PathLike, frames: np.ndarray, fps: float) -> Path:
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp.mp4")
-    try:
+    with atomic_path(path, suffix=".mp4") as tmp:   # av picks the container by the extension
         with av.open(str(tmp), "w") as container:
             stream = container.add_stream("libx264", rate=max(1, int(round(fps))))
             stream.height, stream.width = frames.shape[1:3]
@@ -105,9 +104,6 @@ def write_mp4(path: str | os.PathLike, frames: np.ndarray, fps: float) -> Path:
                     container.mux(packet)
             for packet in stream.encode():
                 container.mux(packet)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 

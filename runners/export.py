@@ -14,6 +14,7 @@ from the previous target, hand ``absolute`` = low + (a + 1) / 2 x (high - low)),
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import warnings
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from trackrl import atomic
 from trackrl.errors import TrackrlError
 
 
@@ -64,18 +66,17 @@ def export_actor_onnx(actor: torch.nn.Module, path: str | os.PathLike, metadata:
     dynamic = {name: {0: "batch"} for name in [*model.input_names, *model.output_names]}
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
-        torch.onnx.export(model, dummy, str(path), export_params=True, opset_version=18,
+        buf = io.BytesIO()   # in memory: the file appears only once, complete (trackrl.atomic)
+        torch.onnx.export(model, dummy, buf, export_params=True, opset_version=18,
                           input_names=model.input_names, output_names=model.output_names,
                           dynamic_axes=dynamic, dynamo=False)
     import onnx
 
-    model_proto = onnx.load(str(path))
+    model_proto = onnx.load_model_from_string(buf.getvalue())
     for key, value in (metadata or {}).items():
         model_proto.metadata_props.add(key=key, value=json.dumps(value))
     onnx.checker.check_model(model_proto)
-    tmp = path.with_name(f".{path.name}.tmp")
-    onnx.save(model_proto, str(tmp))
-    os.replace(tmp, path)
+    atomic.write_bytes(path, model_proto.SerializeToString())
     return path
 
 

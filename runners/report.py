@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trackrl import atomic
 from trackrl.errors import ArtifactError, DataError
 
 METHOD_ORDER = ["ours", "dense", "task", "amp", "dapg", "amp_dense", "dapg_dense"]
@@ -200,7 +201,7 @@ def plot(groups: dict, path: Path) -> Path:
     axes[0][0].set_ylabel("success rate")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    atomic.save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -259,7 +260,7 @@ def write_report(sweep: str | Path, out: str | Path | None = None, last: float =
     md += [f"| `{rel(r.run_dir)}` | {r.task} | {r.robot} | {r.method} | {r.seed} | {r.iterations} | "
            f"{int(r.steps[-1])} | {'n/a' if not np.isfinite(r.final) else f'{r.final:.3f}'} |" for r in runs]
     markdown = out / "report.md"
-    markdown.write_text("\n".join(md) + "\n")
+    atomic.write_text(markdown, "\n".join(md) + "\n")
     summ = {"sweep": str(sweep), "last": last,
             "table": {f"{t}/{rb}": {m: dict(zip(("mean", "std", "n"), _mean_std([r.final for r in rs])))
                                     for m, rs in g.items()} for (t, rb), g in groups.items()},
@@ -267,5 +268,5 @@ def write_report(sweep: str | Path, out: str | Path | None = None, last: float =
                       "iterations": r.iterations, "final": r.final} for r in runs],
             "failed": [{"run": rel(f.run_dir), "reason": f.reason} for f in failed]}
     summary = out / "summary.json"
-    summary.write_text(json.dumps(_finite(summ), indent=1))
+    atomic.write_text(summary, json.dumps(_finite(summ), indent=1))
     return Report(runs=runs, failed=failed, table=tab, png=png, markdown=markdown, summary=summary, groups=groups)

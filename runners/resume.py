@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from runners.runner import newest_loadable_checkpoint
+from trackrl import atomic
 from trackrl.errors import ArtifactError, ConfigError
 
 FREE_KEYS = ("resume", "force", "progress", "profile")   # how a run is launched, not what it trains
@@ -87,11 +88,9 @@ def keep_record(run_dir: Path) -> None:
     src, dst = run_dir / RECORD, run_dir / RECORD_KEPT
     if not src.is_dir():
         return
-    tmp = run_dir / f"{RECORD_KEPT}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    shutil.copytree(src, tmp)            # copy2: contents and modification times
-    shutil.rmtree(dst, ignore_errors=True)
-    os.replace(tmp, dst)
+    with atomic.atomic_path(dst) as tmp:
+        shutil.copytree(src, tmp)        # copy2: contents and modification times
+        shutil.rmtree(dst, ignore_errors=True)
 
 
 def restore_record(run_dir: Path) -> None:
@@ -100,9 +99,8 @@ def restore_record(run_dir: Path) -> None:
     if not kept.is_dir():
         return
     for f in kept.iterdir():
-        tmp = run_dir / RECORD / f"{f.name}.tmp"
-        shutil.copy2(f, tmp)
-        os.replace(tmp, run_dir / RECORD / f.name)
+        with atomic.atomic_path(run_dir / RECORD / f.name) as tmp:
+            shutil.copy2(f, tmp)
 
 
 def plan(mode, run_dir: Path, config: dict) -> ResumePlan:

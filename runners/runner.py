@@ -36,7 +36,7 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
-from trackrl import preempt
+from trackrl import atomic, preempt
 from trackrl.errors import ConfigError, TrackrlError
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
@@ -225,17 +225,12 @@ class TrackrlRunner(OnPolicyRunner):
         infos["torch_rng"] = torch.get_rng_state()
         if torch.cuda.is_available() and str(self.device).startswith("cuda"):
             infos["cuda_rng"] = torch.cuda.get_rng_state(torch.device(self.device))
-        # rsl-rl's save, written to a temporary name and renamed: a job killed mid-write (a scheduler's
-        # SIGKILL after its grace time) leaves the previous checkpoint as the newest, not a torn file
+        # rsl-rl's save, written to a temporary name and renamed (trackrl.atomic): a job killed mid-write
+        # (a scheduler's SIGKILL after its grace time) leaves the previous checkpoint as the newest
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = infos
-        tmp = f"{path}.{os.getpid()}.tmp"   # not model_<it>.pt: latest_checkpoint() skips it
-        with open(tmp, "wb") as f:
-            torch.save(saved, f)
-            f.flush()
-            os.fsync(f.fileno())         # the data is on disk before the rename makes it the newest
-        os.replace(tmp, path)
+        atomic.write_bytes(path, atomic.torch_bytes(saved))
         self.logger.save_model(path, self.current_learning_iteration)
 
     def resume(self, run_dir: str | os.PathLike, checkpoint: Path | None = None) -> int:

@@ -41,14 +41,13 @@ import json
 import os
 import subprocess
 import time
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from trackrl import checksums
+from trackrl import atomic, checksums
 from trackrl.checksums import CONTENT_RECORD, IDENTITY_FIELDS, ContentHash, file_digest  # noqa: F401 (re-export)
 from trackrl.errors import ArtifactError, ConfigError
 
@@ -98,8 +97,8 @@ class ArtifactWriter:
 
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-        self._fh = open(self._tmp, "wb")
+        self._tmp = atomic.temp_path(self.path)   # atomic.sweep_stale knows its writer
+        self._fh = atomic._open(self._tmp, "wb")
         self._w = Writer(self._fh, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=_LIBRARY)
         self._json_channels: dict[str, int] = {}
@@ -198,29 +197,26 @@ class ArtifactWriter:
 
     # -- commit / abort -----------------------------------------------------------------------
     def commit(self) -> Path:
-        record = self._content.record()
-        self._w.add_metadata(CONTENT_RECORD, record)
-        self.digest = record["digest"]
-        self._w.finish()
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
-        self._fh.close()
-        os.replace(self._tmp, self.path)
-        try:  # make the rename itself durable
-            dfd = os.open(self.path.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-        except OSError:
-            pass
+        """Finish, fsync and rename; any failure (a full disk, Ctrl-C) removes the temporary file."""
+        with atomic.cleaned(self.path, self._tmp):
+            record = self._content.record()
+            self._w.add_metadata(CONTENT_RECORD, record)
+            self.digest = record["digest"]
+            self._w.finish()
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+            os.replace(self._tmp, self.path)
+            atomic.fsync_dir(self.path.parent)   # make the rename itself durable
         self._done = True
         return self.path
 
     def abort(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()
-        self._tmp.unlink(missing_ok=True)
+        try:
+            self._fh.close()       # flushes what is buffered: may fail again on a full disk
+        except OSError:
+            pass
+        atomic.remove(self._tmp)
         self._done = True
 
     def __enter__(self) -> "ArtifactWriter":
@@ -231,8 +227,11 @@ class ArtifactWriter:
             return
         if exc_type is None:
             self.commit()
-        else:
-            self.abort()
+            return
+        self.abort()
+        err = atomic.write_error(self.path, exc)   # a full disk mid-write: one line, not a traceback
+        if err is not None:
+            raise err from None
 
 
 def _json_default(o: Any) -> Any:
@@ -397,6 +396,7 @@ def cached(stage: str, key: str, artifacts_dir: str | os.PathLike, make: Callabl
             return art
         except ArtifactError as e:
             log(f"[trackrl] cached {stage} artifact unusable, recomputing: {e}")
+    atomic.sweep_stale(path.parent, log)   # the temporary files of earlier writers that were killed
     make(path)
     art = Artifact(path, stage=stage, schema_version=schema_version)
     log(f"[trackrl] wrote {stage} artifact {key} -> {path}")

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from trackrl import atomic
 from trackrl.predictor.data import MotionData, clouds_at, gather, tile_windows
 from trackrl.predictor.incremental import IncrementalPredictor
 from trackrl.predictor.model import Predictor
@@ -182,7 +183,7 @@ def plot(metrics: dict, path, title: str = "") -> None:
         b.legend()
     fig.suptitle(title or "Π_h on the validation split")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    atomic.save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from trackrl import preempt
+from trackrl import atomic, preempt
 from trackrl.errors import ConfigError, TrackrlError
 from trackrl.predictor.data import (MotionData, augment, check_trainable, gather,
                                     normalization_stats, tile_windows)
@@ -228,16 +228,13 @@ def save_checkpoint(path: Path, model, opt, sched, epoch, step, history, best=No
     """Atomic (temporary file, fsync, rename): a kill mid-write leaves the previous checkpoint intact.
     The one it replaces is kept as :func:`previous_checkpoint` (a file corrupted later on disk then
     costs ``checkpoint_every`` epochs, not the whole run)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        torch.save({"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
-                    "epoch": epoch, "step": step, "history": history, "best": best}, f)
-        f.flush()
-        os.fsync(f.fileno())
-    if path.is_file():
-        os.replace(path, previous_checkpoint(path))
-    os.replace(tmp, path)
+    data = atomic.torch_bytes({"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
+                               "epoch": epoch, "step": step, "history": history, "best": best})
+
+    def keep_previous() -> None:
+        if path.is_file():
+            os.replace(path, previous_checkpoint(path))
+    atomic.write_bytes(path, data, before_rename=keep_previous)
 
 
 def load_checkpoint(path: Path, device, log=print) -> tuple[dict | None, Path | None]:

@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from trackrl import atomic
 from trackrl.predictor.data import MotionData, clouds_at
 from trackrl.predictor.incremental import IncrementalPredictor
 from trackrl.predictor.model import Predictor
@@ -234,5 +235,5 @@ def plot_guidance(g: dict, path, title: str = "") -> None:
     axes[-1].legend(fontsize=7)
     fig.suptitle(title or "Π_h guidance: robot-like histories, closed loop")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    atomic.save_figure(fig, path, dpi=100)
     plt.close(fig)
