@@ -22,6 +22,7 @@ from pathlib import Path
 
 from runners.resume import FREE_KEYS, comparable, differences
 from trackrl.errors import ConfigError
+from trackrl.stage import override_value  # noqa: F401 (runners.launch imports it from here)
 
 RUN_DIR_KEYS = ("hydra.run.dir", "+hydra.run.dir", "++hydra.run.dir")
 
@@ -64,7 +65,7 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
     a refused relaunch, before anything is written."""
     if any(a.startswith("-") for a in args):
         return args
-    run_dir = next((a.split("=", 1)[1] for a in args if override_key(a) == "hydra.run.dir"), None)
+    run_dir = next((override_value(a) for a in args if "=" in a and override_key(a) == "hydra.run.dir"), None)
     if run_dir is None:
         return args
     from trackrl.stage import check_run_dir

@@ -36,14 +36,14 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from runners import distributed, resume
+from runners import distributed, launch, resume
 from runners.distributed import RankInfo, rank_seed, writer_first
 from runners.export import export_actor_onnx, policy_metadata
 from runners.rollout import rollout
 from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, train_cfg_from
 from runners.tracking import TRACK_FUNC, TrackingReward
-from trackrl import preempt
+from trackrl import atomic, preempt, run_lock
 from trackrl.artifacts import Artifact
 from trackrl.config_schema import STAGE3
 from trackrl.devices import resolve_device
@@ -242,22 +242,35 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
 
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
-    ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None)."""
-    started = time.time()
+    ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None). The run
+    folder is locked while it runs (:mod:`trackrl.run_lock`: a second job there is refused)."""
     rank = rank or RankInfo.from_env()
     run_dir = Path(run_dir or cfg.get("run_dir") or "outputs/run/manual").absolute()
+    try:
+        with run_lock.hold(run_dir, enabled=rank.is_writer):
+            return _train(cfg, run_dir, rank)
+    except run_lock.RunFolderBusy:
+        if rank.is_writer:   # a sweep job: Hydra rewrote the running job's record; put it back
+            launch.undo_refused(run_dir, busy=True)
+        raise
+
+
+def _train(cfg: DictConfig, run_dir: Path, rank: RankInfo) -> RunResult:
+    started = time.time()
     try:
         c = validate(cfg, STAGE3)   # types, ranges, NaN, writable artifacts_dir: before any work
         check_predictor_config(c)   # the Π_h that stage 2 would train fits the task: before training it
         check_writable(run_dir, "hydra.run.dir")
         device = resolve_device(str(c["device"]), rank)
         plan = resume.plan(c["resume"], run_dir, c)   # before any expensive work
-    except ConfigError:
-        if rank.is_writer:
-            resume.restore_record(run_dir)   # a refused sweep relaunch leaves the run's record as it was
+    except TrackrlError:
+        if rank.is_writer:   # the folder as the launch found it: a relaunch's record, or none (runners.launch)
+            launch.undo_refused(run_dir)
         raise
     if rank.is_writer:
+        atomic.sweep_stale(run_dir)   # the locked folder's temporary files are of killed writers
         resume.keep_record(run_dir)
+        launch.accept(run_dir)
     if rank.distributed and device.startswith("cuda"):  # a bare "cuda" tensor is this rank's GPU, not GPU 0
         torch.cuda.set_device(device)
     setup_torch(device)

@@ -14,6 +14,11 @@ their clean points with :func:`check` — PPO after each learning iteration but 
 * then the process exits with status 128 + the signal's number (the shell's "ended by signal N"),
   without a traceback.
 
+Ctrl-C (SIGINT) is a stop signal too, the person's own: the first one stops at the next clean point
+with a checkpoint (exit status 130), a second one stops at once — a ``KeyboardInterrupt`` that every
+write on its way cleans up after (:mod:`trackrl.atomic`), ending in one line, not a traceback
+(:func:`interruptible`; the stages without a training loop run in it alone).
+
 The relaunched job (same folder, same config) resumes from that checkpoint without ``resume=true``:
 ``resume: auto`` (conf/run.yaml, :mod:`runners.resume`) for PPO, the key's ``checkpoint.pt`` for
 stage 2. A signal that comes after the last iteration changes nothing: the run finishes as usual.
@@ -49,6 +54,22 @@ class StopRequested(Exception):
         self.signum, self.where, self.iteration = signum, where, iteration
 
 
+INTERRUPT = signal.SIGINT
+_AT_ONCE = ("[trackrl] stopped at once (a second Ctrl-C): no checkpoint of the current iteration/epoch; "
+            "temporary files removed, the folder keeps its last checkpoint\n")
+
+
+@contextlib.contextmanager
+def interruptible() -> Iterator[None]:
+    """Ctrl-C (``KeyboardInterrupt``) inside the block: one line and exit status 130, no traceback."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        os.write(2, (_AT_ONCE if _received else "[trackrl] interrupted (Ctrl-C): stopped, nothing half-written "
+                     "left (temporary files removed)\n").encode())
+        raise SystemExit(128 + INTERRUPT) from None
+
+
 def received() -> int | None:
     """The first stop signal caught so far in this process (None: none)."""
     return _received[0] if _received else None
@@ -75,24 +96,32 @@ def stop_on_signals(signals: tuple[int, ...] = STOP_SIGNALS) -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():  # Python sets handlers only there
         yield
         return
+    signals = tuple(dict.fromkeys((*signals, INTERRUPT)))
     previous = {s: signal.getsignal(s) for s in signals}
 
     def note(signum, frame) -> None:
+        if signum == INTERRUPT and _received:   # a second Ctrl-C: at once (interruptible() says so)
+            _received.append(signum)
+            raise KeyboardInterrupt
         if not _received:  # os.write: print() here could re-enter a stderr write the signal interrupted
+            again = "; Ctrl-C again stops at once, without it" if signum == INTERRUPT else ""
             os.write(2, f"[trackrl] {signal.Signals(signum).name} received: stopping at the next clean "
-                        f"point (end of this iteration/epoch) with a checkpoint\n".encode())
+                        f"point (end of this iteration/epoch) with a checkpoint{again}\n".encode())
         _received.append(signum)
 
     for s in signals:
         signal.signal(s, note)
     try:
-        yield
+        with interruptible():
+            yield
     except StopRequested as stop:
         print(f"[trackrl] {stop}; checkpoint written, exiting", file=sys.stderr, flush=True)
         for s, handler in previous.items():
             signal.signal(s, handler)
         handler = previous[stop.signum]
-        if callable(handler):     # e.g. submitit's checkpoint_and_try_requeue: requeues, then exits
+        if callable(handler) and handler is not signal.default_int_handler:
+            # e.g. submitit's checkpoint_and_try_requeue: requeues, then exits (Python's own SIGINT
+            # handler would only raise the KeyboardInterrupt this stop replaced)
             handler(stop.signum, None)
         raise SystemExit(128 + stop.signum) from None
     finally:

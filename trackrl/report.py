@@ -12,6 +12,7 @@ import sys
 
 from runners.report import write_report
 from trackrl.errors import TrackrlError
+from trackrl.preempt import interruptible
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,7 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--last", type=float, default=0.1, help="fraction of final iterations averaged (default 0.1)")
     args = p.parse_args(argv)
     try:
-        rep = write_report(args.sweep, args.out, args.last)
+        with interruptible():
+            rep = write_report(args.sweep, args.out, args.last)
     except TrackrlError as e:
         print(f"trackrl.report: error: {e}", file=sys.stderr)
         return 2

@@ -28,14 +28,15 @@ from trackrl import preempt  # noqa: E402
 
 
 def main() -> None:
-    """Restore a relaunched run's saved config (or refuse the relaunch) before Hydra writes anything."""
+    """Lock a typed run folder and restore a relaunched run's saved config (or refuse the launch)
+    before Hydra writes anything (:mod:`runners.launch`)."""
     import sys
 
-    from runners.relaunch import restore_run_overrides
+    from runners import launch
 
-    with user_errors():
-        sys.argv[1:] = restore_run_overrides(sys.argv[1:])
-    hydra_main()
+    with user_errors(), launch.guard(sys.argv[1:]) as args:   # the typed folder locked, a refusal undone
+        sys.argv[1:] = args
+        hydra_main()
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="run", version_base="1.3")

@@ -62,12 +62,30 @@ def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
 
 @contextlib.contextmanager
 def user_errors() -> Iterator[None]:
-    """Report a TrackrlError as ``error: <message>`` on stderr and exit with status 2."""
+    """Report a TrackrlError as ``error: <message>`` on stderr and exit with status 2; Ctrl-C is one
+    line and status 130 (:func:`trackrl.preempt.interruptible`)."""
+    from trackrl.preempt import interruptible
+
     try:
-        yield
+        with interruptible():
+            yield
     except TrackrlError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+
+
+def override_value(override: str):
+    """The value of ``key=value`` as Hydra takes it: ``hydra.run.dir='/data/é x'`` is the folder
+    ``/data/é x``, without the quotes its grammar needs for such a path (a string, unless Hydra parses
+    it as another type)."""
+    raw = override.split("=", 1)[1]
+    try:
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+
+        value = OverridesParser.create().parse_override(override).value()
+    except Exception:   # Hydra will refuse the override itself, with its own message
+        return raw
+    return value if isinstance(value, str) else raw
 
 
 def check_run_dir(args: Sequence[str]) -> None:
@@ -78,4 +96,4 @@ def check_run_dir(args: Sequence[str]) -> None:
     for a in args:
         key, _, value = a.partition("=")
         if key.lstrip("+") == "hydra.run.dir" and value:
-            check_writable(value, "hydra.run.dir")
+            check_writable(override_value(a), "hydra.run.dir")   # as Hydra takes it: quotes stripped
