@@ -90,13 +90,13 @@ def test_stage2_stops_after_the_current_epoch_and_continues(human_motion_artifac
 
     def loss_then_signal(*a, **k):  # the first training step of epoch 0
         monkeypatch.setattr(predictor_fit, "compute_loss", real)
-        os.kill(os.getpid(), signal.SIGUSR1)
+        os.kill(os.getpid(), signal.SIGINT)              # Ctrl-C: the same stop as a scheduler's signal
         return real(*a, **k)
     monkeypatch.setattr(predictor_fit, "compute_loss", loss_then_signal)
     with pytest.raises(SystemExit) as stop:
         with preempt.stop_on_signals():
             predictor_fit.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False, log=lambda s: None)
-    assert stop.value.code == 128 + signal.SIGUSR1
+    assert stop.value.code == 128 + signal.SIGINT and not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
     saved = torch.load(ckpt, weights_only=False)       # epoch 0 is no checkpoint_every epoch: saved for the stop
     assert saved["epoch"] == 1 and [h["epoch"] for h in saved["history"]] == [0]
     _, history, timing = predictor_fit.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False,

@@ -98,20 +98,20 @@ class ArtifactWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = atomic.temp_path(self.path)   # atomic.sweep_stale knows its writer
-        self._fh = atomic._open(self._tmp, "wb")
-        self._w = Writer(self._fh, compression=CompressionType.ZSTD)
-        self._w.start(profile="", library=_LIBRARY)
         self._json_channels: dict[str, int] = {}
         self._proto_channels: dict[str, tuple[int, str]] = {}
-        self._seq = 0
-        self._last_ns = 0
+        self._seq = self._last_ns = 0
         meta = {
             "stage": stage, "schema_version": int(schema_version), "config": config,
             "upstream": upstream or {}, "key": key, "git_rev": git_revision(),
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         }
         record = {k: json.dumps(v, default=str) for k, v in meta.items()}
-        self._w.add_metadata("trackrl", record)
+        self._fh = atomic._open(self._tmp, "wb")
+        with atomic.cleaned(self.path, self._tmp):   # a full disk already here: no temp file left
+            self._w = Writer(self._fh, compression=CompressionType.ZSTD)
+            self._w.start(profile="", library=_LIBRARY)
+            self._w.add_metadata("trackrl", record)
         # the content digest (trackrl.checksums): git_rev and created are not part of what was made
         self._content = ContentHash({k: json.loads(record[k]) for k in IDENTITY_FIELDS})
         self.digest: str | None = None   # set by commit()

@@ -1,0 +1,240 @@
+"""Faults of a run, not of a value (benchmarks/bad_inputs.py runs them as commands too): two jobs in one
+run folder (trackrl/run_lock.py), Ctrl-C (trackrl/preempt.py), a full disk and killed writers
+(trackrl/atomic.py), a refused launch undone (runners/launch.py), a quoted non-ASCII hydra.run.dir.
+
+The other job holding a folder is a real second process (a lock of this process is re-entrant); a full
+disk is injected where the temporary files are opened (``trackrl.atomic._open``)."""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from runners import launch
+from runners.relaunch import restore_run_overrides
+from trackrl import atomic, run_lock
+from trackrl.artifacts import ArtifactWriter, cached
+from trackrl.errors import TrackrlError
+from trackrl.stage import compose
+
+REPO = Path(__file__).resolve().parents[1]
+HOLD = ("import sys; from trackrl import run_lock; run_lock.acquire(sys.argv[1], log=lambda s: None); "
+        "print('held', flush=True); sys.stdin.read()")
+
+
+@pytest.fixture
+def other_job(tmp_path):
+    """Start another process that locks a folder (``other_job(folder)``); killed at the end."""
+    procs = []
+
+    def start(folder: Path) -> subprocess.Popen:
+        p = subprocess.Popen([sys.executable, "-c", HOLD, str(folder)], cwd=REPO, stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(REPO)})
+        procs.append(p)
+        assert p.stdout.readline().strip() == "held"
+        return p
+    yield start
+    for p in procs:
+        p.kill()
+        p.wait()
+
+
+def _listing(folder: Path) -> dict:
+    return {p.relative_to(folder): p.stat().st_mtime_ns for p in folder.rglob("*")}
+
+
+def test_second_launch_into_a_running_jobs_folder_is_refused_writing_nothing(other_job, tmp_path):
+    folder = tmp_path / "run"
+    job = other_job(folder)
+    before = _listing(folder)
+    with pytest.raises(run_lock.RunFolderBusy, match=rf"in use: a job still runs there \(pid {job.pid} on "):
+        with launch.guard([f"hydra.run.dir={folder}", "scale=smoke"]):
+            pass
+    sweep_job = folder.parent / "sweep" / "0-ours-seed0"
+    other_job(sweep_job)
+    with pytest.raises(run_lock.RunFolderBusy, match="its job folder 0-ours-seed0 is in use"):
+        with launch.guard(["-m", f"hydra.sweep.dir={sweep_job.parent}", "seed=0,1"]):
+            pass
+    assert _listing(folder) == before                         # not even a lock file of ours
+
+    job.kill()                                                # SIGKILL: its lock file stays, its flock goes
+    job.wait()
+    logs = []
+    assert run_lock.acquire(folder, log=logs.append)
+    try:
+        assert len(logs) == 1 and f"stale lock of pid {job.pid} " in logs[0] and "taking it over" in logs[0]
+        assert run_lock.holder(folder) is None or run_lock.held(folder)
+    finally:
+        run_lock.release(folder)
+    assert not (folder / run_lock.LOCK_NAME).exists()         # released at the end: no lock file left
+
+
+def test_a_refused_sweep_job_puts_the_running_jobs_record_back(other_job, tmp_path):
+    from runners.train import train
+
+    folder = tmp_path / "job"
+    (folder / ".hydra.accepted").mkdir(parents=True)
+    (folder / ".hydra.accepted" / "config.yaml").write_text("seed: 0\n")
+    (folder / ".hydra").mkdir()
+    (folder / ".hydra" / "config.yaml").write_text("seed: 1\n")  # what the relaunch's Hydra wrote
+    other_job(folder)
+    with pytest.raises(run_lock.RunFolderBusy):
+        train(compose("run", ["scale=smoke"]), run_dir=folder)
+    assert (folder / ".hydra" / "config.yaml").read_text() == "seed: 0\n"
+
+
+def test_refused_first_launch_leaves_no_record_so_the_corrected_command_is_not_refused(tmp_path):
+    folder = tmp_path / "fresh"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    p = subprocess.run([sys.executable, "-m", "trackrl.run", f"hydra.run.dir={folder}", "scale=smoke", "num_envs=0",
+                        f"artifacts_dir={tmp_path / 'art'}"], cwd=REPO, env=env, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr and "num_envs=0" in p.stderr
+    assert not folder.exists()                                # Hydra's .hydra/ and run.log removed, and the folder
+    fixed = [f"hydra.run.dir={folder}", "scale=smoke"]
+    assert restore_run_overrides(fixed, log=lambda s: None) == fixed   # an ordinary first launch
+
+
+def test_quoted_non_ascii_run_dir_is_the_folder_hydra_uses(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    folder = tmp_path / "runs é" / "a b"
+    (folder / ".hydra").mkdir(parents=True)
+    over = ["scale=smoke", f"artifacts_dir={tmp_path / 'art'}"]
+    OmegaConf.save(compose("run", over), folder / ".hydra" / "config.yaml")
+    OmegaConf.save(OmegaConf.create(over), folder / ".hydra" / "overrides.yaml")
+    typed = f"hydra.run.dir='{folder}'"
+    args = restore_run_overrides([typed], log=lambda s: None)
+    assert "scale=smoke" in args and args[-1] == typed       # the saved config restored, the path as typed
+    with pytest.raises(TrackrlError, match=rf"relaunch of {folder} refused: 1 key\(s\) differ.*num_envs"):
+        restore_run_overrides([typed, "num_envs=8"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs é"]   # no stray "'..." folder
+
+
+class _FullDisk:
+    """A temporary file on a disk that fills up after ``room`` bytes (or a Ctrl-C that comes then)."""
+
+    def __init__(self, path, mode, room, error=None):
+        self._f, self._room = open(path, mode), room
+        self._error = error or OSError(errno.ENOSPC, "No space left on device")
+
+    def write(self, data):
+        if len(data) > self._room:
+            raise self._error
+        self._room -= len(data)
+        return self._f.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self._f.close()
+
+
+def _hidden(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+@pytest.mark.parametrize("room", [0, 2000], ids=["at-once", "mid-file"])
+def test_full_disk_is_one_line_naming_path_and_free_space_and_leaves_no_temp_file(tmp_path, monkeypatch, room):
+    from trackrl.predictor.fit import save_checkpoint
+
+    monkeypatch.setattr(atomic, "_open", lambda p, m: _FullDisk(p, m, room))
+    with pytest.raises(TrackrlError, match=rf"disk full writing {tmp_path / 'a.mcap'} .*: [0-9.]+ \w+ free there"):
+        with ArtifactWriter(tmp_path / "a.mcap", stage="s", schema_version=1, config={}) as w:
+            w.attach("blob", os.urandom(50_000))
+    lin = torch.nn.Linear(64, 64)
+    opt = torch.optim.SGD(lin.parameters(), lr=0.1)
+    sched = torch.optim.lr_scheduler.StepLR(opt, 1)
+    with pytest.raises(TrackrlError, match=r"disk full writing .*checkpoint.pt"):
+        save_checkpoint(tmp_path / "checkpoint.pt", lin, opt, sched, 1, 1, [])
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_failing_commit_inside_exit_and_ctrl_c_mid_write_remove_the_temp_file(tmp_path, monkeypatch):
+    real = os.replace
+
+    def rename_fails(src, dst):
+        raise OSError(errno.EXDEV, "Invalid cross-device link")
+    monkeypatch.setattr(os, "replace", rename_fails)
+    with pytest.raises(OSError, match="cross-device"):
+        with ArtifactWriter(tmp_path / "a.mcap", stage="s", schema_version=1, config={}) as w:
+            w.attach("blob", b"x")
+    monkeypatch.setattr(os, "replace", real)
+    assert _hidden(tmp_path) == [] and not (tmp_path / "a.mcap").exists()
+
+    monkeypatch.setattr(atomic, "_open", lambda p, m: _FullDisk(p, m, 3, KeyboardInterrupt()))
+    with pytest.raises(KeyboardInterrupt):
+        atomic.write_bytes(tmp_path / "model_3.pt", b"weights")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_stage_start_sweeps_only_the_temp_files_of_dead_writers(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    folder = tmp_path / "human_motion" / "k"
+    folder.mkdir(parents=True)
+    mine = atomic.temp_path(folder / "human_motion.mcap")
+    theirs = folder / f".human_motion.mcap.{atomic.HOST}.{dead.pid}.0123abcd.tmp"
+    other_host = folder / f".human_motion.mcap.ffffff.{dead.pid}.0123abcd.tmp"
+    old_dataset = folder / f".3f2a.{dead.pid}.tmp"            # an older trackrl's half-generated folder
+    for p in (mine, theirs, other_host):
+        p.write_bytes(b"partial")
+    old_dataset.mkdir()
+    (old_dataset / "pose.npz").write_bytes(b"x")
+    if atomic.HOST == "ffffff":
+        pytest.skip("this host's hash is the test's other host")
+
+    def make(path):
+        with ArtifactWriter(path, stage="human_motion", schema_version=1, config={}) as w:
+            w.attach("blob", b"x")
+    logs = []
+    cached("human_motion", "k", tmp_path, make, schema_version=1, log=logs.append)
+    assert sorted(p.name for p in folder.iterdir()) == sorted(["human_motion.mcap", mine.name, other_host.name])
+    assert any("removed 2 temporary file(s) of interrupted writers" in s for s in logs)
+
+
+RUN = ["scale=smoke", "reward=task", "agent.max_iterations=5", "eval.steps=2", "device=cpu"]
+
+
+def test_ctrl_c_checkpoints_at_the_next_iteration_and_a_second_one_stops_at_once(monkeypatch, tmp_path, capfd):
+    from runners.runner import InstrumentedEnv
+    from runners.train import train
+    from trackrl import preempt
+    from trackrl.stage import to_dict, user_errors
+
+    steps = to_dict(compose("run", RUN))["agent"]["num_steps_per_env"]
+    real, calls = InstrumentedEnv.step, {"n": 0}
+    at = {steps + 2: 1}                                      # in iteration 1 of 0..4: one Ctrl-C
+
+    def step_then_interrupt(self, actions):
+        calls["n"] += 1
+        for _ in range(at.get(calls["n"], 0)):
+            os.kill(os.getpid(), signal.SIGINT)
+        return real(self, actions)
+    monkeypatch.setattr(InstrumentedEnv, "step", step_then_interrupt)
+    with pytest.raises(SystemExit) as stop:
+        with preempt.stop_on_signals(), user_errors():
+            train(compose("run", RUN), run_dir=tmp_path / "once")
+    assert stop.value.code == 130 and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert sorted(p.name for p in (tmp_path / "once").glob("model_*.pt")) == ["model_0.pt", "model_1.pt"]
+    assert "Ctrl-C again stops at once" in capfd.readouterr().err
+
+    calls["n"], at = 0, {steps + 2: 1, steps + 3: 1}           # a second Ctrl-C in the same iteration
+    with pytest.raises(SystemExit) as stop:
+        with preempt.stop_on_signals(), user_errors():
+            train(compose("run", RUN), run_dir=tmp_path / "twice")
+    err = capfd.readouterr().err
+    assert stop.value.code == 130 and "Traceback" not in err and "stopped at once (a second Ctrl-C)" in err
+    assert sorted(p.name for p in (tmp_path / "twice").iterdir() if p.name.endswith((".pt", ".tmp"))) == ["model_0.pt"]
+    assert not (tmp_path / "twice" / run_lock.LOCK_NAME).exists()
