@@ -24,9 +24,11 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from trackrl.config_schema import PLAY_COMMAND
 from trackrl.errors import ArtifactError, ConfigError
 from trackrl.schemas import BOOL, INT, INT_OR_NULL, NUM_OR_NULL, STR, STR_OR_NULL, obj
 from trackrl.stage import setup_torch, to_dict
+from trackrl.validation import check_output_folder, validate
 
 STAGE = "play"
 SCHEMA_VERSION = 1
@@ -78,13 +80,19 @@ def with_task_terms(c: dict) -> dict:
 
 
 def _checkpoint(run_dir: Path, given) -> Path:
-    from runners.runner import newest_loadable_checkpoint
+    from runners.runner import newest_loadable_checkpoint, read_checkpoint
 
     if given:
         path = Path(str(given))
         path = path if path.is_absolute() or path.exists() else run_dir / path
         if not path.is_file():
-            raise ConfigError(f"checkpoint={given}: no such file (looked in {run_dir} too)")
+            what = "is a folder" if path.is_dir() else "no such file"
+            raise ConfigError(f"checkpoint={given}: {what} (looked in {run_dir} too)")
+        try:   # a torn or foreign file: refused now, not after the env is built
+            read_checkpoint(path)
+        except Exception as e:
+            raise ConfigError(f"checkpoint={given}: {path} is not a loadable rsl-rl checkpoint "
+                              f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
         return path
     found = newest_loadable_checkpoint(run_dir)   # a torn newest one: the one before, with a warning
     if found is None:
@@ -144,23 +152,21 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     from trackrl.devices import resolve_device
     from trackrl.artifacts import ArtifactWriter, file_digest
 
-    p = to_dict(cfg)
+    p = validate(cfg, PLAY_COMMAND, probe=False)   # types and ranges of every key, before any work
     if not p.get("run"):
         raise ConfigError("run=<run folder> is required (the hydra.run.dir of a trackrl.run)")
     run_dir = Path(p["run"]).absolute()
     if not run_dir.is_dir():
-        raise ConfigError(f"run={p['run']}: not a folder")
-    for key in ("num_envs", "steps", "worlds"):
-        if int(p[key]) < 1:
-            raise ConfigError(f"{key}={p[key]}: must be >= 1")
+        raise ConfigError(f"run={p['run']}: {'is a file, ' if run_dir.exists() else 'does not exist, '}not a run folder")
     world = int(p["render"]["world"])
     if not 0 <= world < int(p["num_envs"]):
         raise ConfigError(f"render.world={world}: the play has num_envs={p['num_envs']} world(s)")
     c = run_config(run_dir)
     ckpt = _checkpoint(run_dir, p.get("checkpoint"))
+    out = Path(out_dir or p.get("out") or run_dir / "play" / _dt.datetime.now().strftime("%Y-%m-%d_%H-%M-%S"))
+    check_output_folder(out, "out")                # not found only after the whole rollout
     device = resolve_device(str(p["device"]))
     setup_torch(device)
-    out = Path(out_dir or p.get("out") or run_dir / "play" / _dt.datetime.now().strftime("%Y-%m-%d_%H-%M-%S"))
 
     import torch
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from trackrl import atomic
 from trackrl.errors import ArtifactError, DataError
+from trackrl.validation import check_output_folder
 
 METHOD_ORDER = ["ours", "dense", "task", "amp", "dapg", "amp_dense", "dapg_dense"]
 METHOD_LABEL = {"ours": "Ours (r_track + λ·r_task)", "dense": "PPO-DenseReward", "task": "PPO-TaskReward",
@@ -237,7 +238,7 @@ def write_report(sweep: str | Path, out: str | Path | None = None, last: float =
         raise DataError(f"{sweep}: not a folder (give the sweep folder, e.g. outputs/multirun/paper_baselines/<stamp>)")
     if not 0.0 < last <= 1.0:
         raise DataError(f"--last {last}: expected a fraction in (0, 1]")
-    out = Path(out) if out else sweep / "report"
+    out = check_output_folder(out, "--out") if out else sweep / "report"   # before reading any run
     dirs = [d for d in find_runs(sweep) if out not in d.parents and d != out]
     if not dirs:
         raise DataError(f"{sweep}: no runs found (expected Hydra job folders with run.mcap, e.g. from "

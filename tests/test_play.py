@@ -200,6 +200,13 @@ def test_play_refuses_bad_input_before_building_anything(run, tmp_path):
         play(compose("play", [f"run={run.run_dir}", "checkpoint=model_99.pt"]))
     with pytest.raises(ConfigError, match="render.world=3"):
         play(compose("play", [f"run={run.run_dir}", "render.world=3"]))
+    with pytest.raises(ConfigError, match="invalid config: steps='abc': expected an integer >= 1"):
+        play(compose("play", [f"run={run.run_dir}", "steps=abc"]))
+    (tmp_path / "torn.pt").write_bytes(b"PK\x03\x04 not a whole zip")
+    with pytest.raises(ConfigError, match="torn.pt is not a loadable rsl-rl checkpoint"):
+        play(compose("play", [f"run={run.run_dir}", f"checkpoint={tmp_path / 'torn.pt'}"]))
+    with pytest.raises(ConfigError, match=r"out='.*torn.pt': is an existing file, not a folder"):
+        play(compose("play", [f"run={run.run_dir}", f"out={tmp_path / 'torn.pt'}"]))
     with pytest.raises(ConfigError, match="needs a display"):
         import os
 

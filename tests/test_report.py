@@ -106,6 +106,10 @@ def test_empty_sweep_and_missing_folder(tmp_path, capsys):
     assert "no runs found" in capsys.readouterr().err
     with pytest.raises(DataError, match="not a folder"):
         write_report(tmp_path / "nope")
+    (tmp_path / "report.md").write_text("mine")                    # --out names an existing file
+    assert main([str(tmp_path / "empty"), "--out", str(tmp_path / "report.md")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--out=" in err and "is an existing file, not a folder" in err
 
 
 def test_cli_writes_the_report(sweep, capsys):

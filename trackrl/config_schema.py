@@ -186,13 +186,24 @@ SOURCE = [
 SPEED = [B("speed.per_step_checks"), B("speed.pi_h_graph"), B("speed.pi_h_prefetch")]
 RENDER = [I("render.width", 16), I("render.height", 16), I("render.world", 0), I("render.tensorboard_width", 16)]
 
+PLAY = [  # conf/play.yaml's own keys (trackrl.play)
+    S("run", null=True), S("checkpoint", null=True), S("out", null=True), I("num_envs", 1), I("worlds", 1),
+    F("world_spacing", 0.0), I("steps", 1), B("video"), B("viewer"), S("device"), I("seed", 0),
+]
+RETARGET = [S("device"), B("force"), B("strict")]          # conf/retarget.yaml's own keys (trackrl.retarget)
+IK = [I("ik.iterations", 1), Pos("ik.lr"), F("ik.palm_weight", 0.0), F("ik.smooth_weight", 0.0),
+      I("ik.chunk_frames", 1)]                            # conf/retarget_ik/ (as the retarget config's ik)
+
 GROUPS: dict[str, list[Rule]] = {
     "stage": STAGE, "run": RUN, "predictor_train": PREDICTOR_TRAIN, "data_pipeline": DATA_PIPELINE,
     "agent": AGENT, "task": TASK, "sim": SIM, "robot": ROBOT, "reward": REWARD, "predictor": PREDICTOR,
-    "preprocess": PREPROCESS, "source": SOURCE, "speed": SPEED, "render": RENDER,
+    "preprocess": PREPROCESS, "source": SOURCE, "speed": SPEED, "render": RENDER, "play": PLAY,
+    "retarget": RETARGET, "ik": IK,
 }
 # the groups each stage's entry point reads (and so validates before any work)
 STAGE1 = ("stage", "data_pipeline", "source", "preprocess")
 STAGE2 = ("stage", "predictor_train", "source", "preprocess", "predictor")
+PLAY_COMMAND = ("play", "render")
+RETARGET_COMMAND = ("stage", "retarget", "source", "preprocess", "robot", "ik")
 STAGE3 = ("stage", "run", "source", "preprocess", "predictor", "task", "robot", "sim", "reward", "agent",
           "speed", "render")

@@ -17,7 +17,11 @@ from trackrl.stage import CONF_DIR, setup_torch, user_errors
 
 @hydra.main(config_path=str(CONF_DIR), config_name="retarget", version_base="1.3")
 def main(cfg) -> None:
+    from trackrl.config_schema import RETARGET_COMMAND
+    from trackrl.validation import validate
+
     with user_errors():
+        validate(cfg, RETARGET_COMMAND)   # every value typed and in range before stage 1 or the IK runs
         setup_torch(str(cfg["device"]))
         art = retargeted_artifact(cfg)
         s = summary(art)

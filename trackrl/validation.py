@@ -202,6 +202,22 @@ def check_writable(folder: str | os.PathLike, key: str) -> None:
         raise ConfigError(f"{key}={str(folder)!r}: not a writable folder ({e.strerror or e})") from None
 
 
+def check_output_folder(folder: str | os.PathLike, key: str) -> Path:
+    """An output folder that can be made where it is to be: not an existing file, under no file, in
+    a writable folder. Creates nothing (a refused command leaves no empty folder behind)."""
+    path = Path(folder).absolute()
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{key}={str(folder)!r}: is an existing file, not a folder; give a folder (made if missing)")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{key}={str(folder)!r}: {parent} is a file, so no folder can be made under it")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{key}={str(folder)!r}: {parent} is not writable")
+    return path
+
+
 def check_inputs(c: dict, groups: set[str]) -> None:
     """What must exist on disk: the DexYCB root, a custom robot's MJCF file."""
     src = c.get("source") or {}
