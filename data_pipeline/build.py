@@ -23,8 +23,8 @@ from data_pipeline import frames, schema
 from data_pipeline.dexycb import DexYCBReader, SequenceError, find_sequences, input_fingerprint
 from data_pipeline.hand_motion import Clip, process
 from trackrl import foxglove
-from trackrl.artifacts import Artifact, ArtifactWriter, artifacts_dir, cache_key, cached
-from trackrl.errors import ConfigError, DataError
+from trackrl.artifacts import Artifact, ArtifactWriter, artifact_path, artifacts_dir, cache_key, cached
+from trackrl.errors import ArtifactError, ConfigError, DataError
 from trackrl.objects import DEXYCB_OBJECTS, surface_points
 from trackrl.config_schema import STAGE1
 from trackrl.stage import to_dict
@@ -45,7 +45,8 @@ def stage_key(cfg) -> str:
     """Hash of ``source`` + ``preprocess`` + schema version. The synthetic source's ``root`` is left
     out (its data are a function of ``source.generator``); the dexycb source's key adds a fingerprint
     of its input files (:func:`data_pipeline.dexycb.input_fingerprint`: path, size, mtime), so a
-    changed file is a cache miss; ``artifacts_dir``/``force``/``strict`` never enter."""
+    changed file is a cache miss; ``artifacts_dir``/``force``/``strict`` never enter (a strict run does not
+    take a cached build that skipped sequences: :func:`_skipped_sequences`)."""
     source, pre = _sections(cfg)
     if source["name"] == "synthetic":
         from data_pipeline.synthetic import GENERATOR_VERSION
@@ -63,10 +64,29 @@ def human_motion_artifact(cfg, *, force: bool = False, strict: bool | None = Non
     source, pre = _sections(cfg)
     strict = bool(cfg.get("strict", False)) if strict is None else strict
     key = stage_key(cfg)
+    rebuild = force or (strict and _skipped_sequences(artifact_path(artifacts_dir(cfg), schema.STAGE, key)))
     return cached(schema.STAGE, key, artifacts_dir(cfg),
                   lambda path: write_human_motion(path, source, pre, key=key, strict=strict,
                                                   regenerate=force),
-                  schema_version=schema.SCHEMA_VERSION, force=force)
+                  schema_version=schema.SCHEMA_VERSION, force=rebuild)
+
+
+def _skipped_sequences(path: Path) -> bool:
+    """Whether the cached artifact at ``path`` was built skipping bad sequences. ``strict`` is not in
+    the key (a strict and a lenient build of good data are the same artifact, and stage 2 stays a
+    cache hit), so a strict run must not take such a build as its own: it builds again, strictly,
+    which stops at the first bad sequence, naming it."""
+    if not path.is_file():
+        return False
+    try:
+        summary = next(iter(Artifact(path, stage=schema.STAGE).messages(schema.SUMMARY_TOPIC)), {})
+    except ArtifactError:
+        return False                              # unusable: cached() rebuilds it anyway
+    n = int(summary.get("sequences_skipped") or 0)
+    if n:
+        print(f"[trackrl] strict=true: the cached {path} was built skipping {n} bad sequence(s) "
+              f"({', '.join(f'{k}: {v}' for k, v in (summary.get('skipped') or {}).items())}); building it strictly")
+    return n > 0
 
 
 def build_human_motion(cfg) -> Artifact:

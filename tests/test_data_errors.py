@@ -73,6 +73,17 @@ def test_missing_meta_skips_or_fails(raw, caplog):
     assert seq.name not in {q["name"].split("/")[1].split("#")[0] for q in art.messages("/sequences")}
 
 
+def test_strict_after_a_lenient_build_is_no_silent_cache_hit(raw, capsys):
+    seq = _first_sequence(raw)
+    (seq / "meta.yml").unlink()
+    lenient = _build(raw)
+    assert _summary(lenient)["skipped"] == {"missing meta.yml": 1}
+    with pytest.raises(DataError, match=rf"{seq / 'meta.yml'}: file missing"):
+        _build(raw, "strict=true")                  # the cached lenient build is not strict's
+    assert "built skipping 1 bad sequence(s) (missing meta.yml: 1)" in capsys.readouterr().out
+    assert _build(raw).digest == lenient.digest     # the lenient artifact is still there, a cache hit
+
+
 def test_missing_calibration_folder(raw):
     meta = _edit_meta(_first_sequence(raw), extrinsics="20991231_000000")
     with pytest.raises(DataError, match=rf"{meta}: names calibration 'extrinsics: 20991231_000000'"
