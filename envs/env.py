@@ -40,6 +40,7 @@ import warp as wp
 from rsl_rl.env import VecEnv
 
 from envs import observations, physics
+from envs.memory import check_physics_memory
 from envs.rewards import RewardManager
 from envs.robots import load_robot
 from envs.tasks import scene
@@ -130,10 +131,12 @@ class TrackEnv(VecEnv):
         n, m = self.num_envs, self.mj_model
         self.nconmax, self.njmax = int(sim["nconmax"]), int(sim["njmax"])
         with wp.ScopedDevice(self.wp_device):
-            self.m = mjw.put_model(m, batch_sizes={f: n for f in PER_WORLD_FIELDS})
-            self.m.opt.warn_overflow = 0  # overflow is detected per world and reset (see docstring)
             host = mujoco.MjData(m)
             mujoco.mj_forward(m, host)
+            # an impossible num_envs: refused with an estimate, not a MemoryError deep in warp
+            check_physics_memory(m, host, self.wp_device, n, self.nconmax, self.njmax)
+            self.m = mjw.put_model(m, batch_sizes={f: n for f in PER_WORLD_FIELDS})
+            self.m.opt.warn_overflow = 0  # overflow is detected per world and reset (see docstring)
             self.d = mjw.put_data(m, host, nworld=n, nconmax=self.nconmax, njmax=self.njmax)
             self._reset_mask = wp.zeros(n, dtype=bool)
             mjw.step(self.m, self.d)  # compile kernels outside the capture

@@ -55,7 +55,7 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def _size(n: float) -> str:
+def readable_size(n: float) -> str:
     for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
         if n < 1024 or unit == "TiB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
@@ -69,7 +69,7 @@ def free_space(path: str | os.PathLike) -> str:
     while not p.exists() and p != p.parent:
         p = p.parent
     try:
-        return _size(shutil.disk_usage(p).free)
+        return readable_size(shutil.disk_usage(p).free)
     except OSError:
         return "unknown"
 
