@@ -95,8 +95,9 @@ def _undo(run_dir: Path, existed: bool, before: set[str], since: float) -> None:
 def guard(args: list[str]) -> Iterator[list[str]]:
     """The command-line arguments to hand to Hydra, with the typed run folder locked for the block
     (see the module docstring)."""
-    from trackrl.stage import check_run_dir
+    from trackrl.stage import check_internal_choices, check_run_dir
 
+    check_internal_choices(args)
     if any(a.startswith("-") for a in args):     # multirun, Hydra's own flags: jobs lock their folders
         sweep = _typed(args, "hydra.sweep.dir")
         if sweep is not None and ("-m" in args or "--multirun" in args):

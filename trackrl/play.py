@@ -19,7 +19,7 @@ from omegaconf import DictConfig  # noqa: E402
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="play", version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def hydra_main(cfg: DictConfig) -> None:
     from runners.play import play
 
     with user_errors():
@@ -31,6 +31,17 @@ def main(cfg: DictConfig) -> None:
         if result.video is not None:
             print(f"[trackrl] video:   {result.video}")
         print(f"[trackrl] Foxglove: {result.mcap}  (layout: docs/foxglove_layout.json)")
+
+
+def main() -> None:
+    """The command-line checks before Hydra composes (an internal config group, e.g. ``robot=_x``)."""
+    import sys
+
+    from trackrl.stage import check_internal_choices
+
+    with user_errors():
+        check_internal_choices(sys.argv[1:])
+    hydra_main()
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from trackrl.stage import CONF_DIR, setup_torch, user_errors
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="retarget", version_base="1.3")
-def main(cfg) -> None:
+def hydra_main(cfg) -> None:
     from trackrl.config_schema import RETARGET_COMMAND
     from trackrl.validation import validate
 
@@ -27,6 +27,17 @@ def main(cfg) -> None:
         s = summary(art)
         print(f"[trackrl] {art.path}\n[trackrl] {s['robot']}: {s['sequences']} sequences, {s['frames']} frames, "
               f"fingertip error mean {s['error_mm']['mean']:.1f} mm / p95 {s['error_mm']['p95']:.1f} mm")
+
+
+def main() -> None:
+    """The command-line checks before Hydra composes (an internal config group, e.g. ``robot=_x``)."""
+    import sys
+
+    from trackrl.stage import check_internal_choices
+
+    with user_errors():
+        check_internal_choices(sys.argv[1:])
+    hydra_main()
 
 
 if __name__ == "__main__":

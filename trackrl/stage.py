@@ -88,11 +88,26 @@ def override_value(override: str):
     return value if isinstance(value, str) else raw
 
 
+def check_internal_choices(args: Sequence[str]) -> None:
+    """``task=_base``: a group file whose name starts with ``_`` holds the keys the group's configs
+    share, it is not one of them (composed alone it fails with an interpolation error)."""
+    for a in args:
+        key, _, value = a.partition("=")
+        group = key.lstrip("+~")
+        for value in value.split(","):   # a sweep's choices too
+            if not (value.startswith("_") and (CONF_DIR / group / f"{value}.yaml").is_file()):
+                continue
+            choices = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml") if not p.stem.startswith("_"))
+            raise TrackrlError(f"{group}={value}: conf/{group}/{value}.yaml holds the keys every {group} "
+                               f"config shares; it is not a {group} to choose. Choose one of {', '.join(choices)}")
+
+
 def check_run_dir(args: Sequence[str]) -> None:
     """A ``hydra.run.dir=<folder>`` among the command-line arguments must be a writable folder (made
     if missing): Hydra itself would stop on it with a traceback."""
     from trackrl.validation import check_writable
 
+    check_internal_choices(args)   # the one command-line check every stage's entry point makes first
     for a in args:
         key, _, value = a.partition("=")
         if key.lstrip("+") == "hydra.run.dir" and value:
