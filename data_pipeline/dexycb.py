@@ -54,8 +54,8 @@ def find_sequences(root: str | Path) -> list[Path]:
     """Sequence folders ``<root>/<date>-subject-XX/<stamp>/`` in sorted order."""
     root = Path(root)
     if not root.is_dir():
-        raise DataError(f"DexYCB root {root} does not exist (expected the raw release folder with "
-                        f"calibration/ and <date>-subject-XX/ folders; set source.root)")
+        raise DataError(f"DexYCB root {root} {'is a file' if root.exists() else 'does not exist'} (expected the "
+                        f"raw release folder with calibration/ and <date>-subject-XX/ folders; set source.root)")
     subjects = sorted(p for p in root.iterdir() if p.is_dir() and SUBJECT_DIR.match(p.name))
     seqs = [s for subj in subjects for s in sorted(subj.iterdir()) if s.is_dir()]
     if not seqs:
@@ -81,15 +81,17 @@ def input_fingerprint(root: str | Path) -> str:
     return h.hexdigest()[:16]
 
 
-def _load_yaml(path: Path, reason: str) -> dict:
-    if not path.is_file():
-        raise SequenceError(f"{path}: file missing", reason)
+def _load_yaml(path: Path, missing: str, bad: str) -> dict:
+    """A YAML mapping; ``missing``/``bad``: the skip reason of an absent / an unreadable file (counted apart)."""
+    if not path.exists():
+        raise SequenceError(f"{path}: file missing", missing)
     try:
         data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise SequenceError(f"{path}: unreadable YAML ({e})", reason) from e
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        detail = e.strerror if isinstance(e, OSError) and e.strerror else str(e).splitlines()[0]
+        raise SequenceError(f"{path}: unreadable ({type(e).__name__}: {detail})", bad) from e
     if not isinstance(data, dict):
-        raise SequenceError(f"{path}: expected a YAML mapping", reason)
+        raise SequenceError(f"{path}: expected a YAML mapping", bad)
     return data
 
 
@@ -109,7 +111,7 @@ class DexYCBReader:
             raise SequenceError(f"{meta_path}: names calibration 'extrinsics: {stamp}' but the "
                                 f"folder {folder} does not exist", "missing calibration")
         path = folder / "extrinsics.yml"
-        data = _load_yaml(path, "missing calibration")
+        data = _load_yaml(path, "missing calibration", "bad calibration")
         ext = data.get("extrinsics")
         if not isinstance(ext, dict) or "apriltag" not in ext or "master" not in data:
             raise SequenceError(f"{path}: expected keys 'extrinsics' (serial -> 12 floats, plus "
@@ -145,11 +147,16 @@ class DexYCBReader:
     def read(self, seq_dir: str | Path) -> RawSequence:
         seq_dir = Path(seq_dir)
         meta_path = seq_dir / "meta.yml"
-        meta = _load_yaml(meta_path, "missing meta.yml")
+        meta = _load_yaml(meta_path, "missing meta.yml", "bad meta.yml")
         for key in ("num_frames", "extrinsics", "ycb_ids", "ycb_grasp_ind", "mano_sides"):
             if key not in meta:
                 raise SequenceError(f"{meta_path}: missing key '{key}'", "bad meta.yml")
-        num_frames = int(meta["num_frames"])
+        try:
+            num_frames = int(meta["num_frames"])
+        except (TypeError, ValueError):
+            raise SequenceError(f"{meta_path}: num_frames={meta['num_frames']!r} is not a number", "bad meta.yml") from None
+        if num_frames < 1:   # not "bad poses" later: there is nothing to read
+            raise SequenceError(f"{meta_path}: num_frames={num_frames}: the sequence has no frames", "no frames")
         ids = [int(i) for i in meta["ycb_ids"]]
         bad = [i for i in ids if i not in DEXYCB_OBJECTS]
         if bad or not ids:

@@ -84,6 +84,21 @@ def test_strict_after_a_lenient_build_is_no_silent_cache_hit(raw, capsys):
     assert _build(raw).digest == lenient.digest     # the lenient artifact is still there, a cache hit
 
 
+def test_root_that_is_a_file_is_named_as_one(tmp_path):
+    (tmp_path / "release.zip").write_bytes(b"PK")
+    with pytest.raises(DataError, match=r"release.zip is a file \(expected the raw release folder"):
+        _build(tmp_path / "release.zip")
+
+
+@pytest.mark.parametrize("break_it, reason", [
+    (lambda seq: (seq / "meta.yml").write_bytes(b"\xff\xfe: [unclosed"), "bad meta.yml"),   # there, unreadable
+    (lambda seq: _edit_meta(seq, num_frames=0), "no frames"),
+], ids=["unreadable-meta", "zero-frames"])
+def test_each_skip_is_counted_under_its_own_cause(raw, break_it, reason):
+    break_it(_first_sequence(raw))
+    assert _summary(_build(raw))["skipped"] == {reason: 1}
+
+
 def test_missing_calibration_folder(raw):
     meta = _edit_meta(_first_sequence(raw), extrinsics="20991231_000000")
     with pytest.raises(DataError, match=rf"{meta}: names calibration 'extrinsics: 20991231_000000'"

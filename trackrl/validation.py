@@ -226,8 +226,9 @@ def check_inputs(c: dict, groups: set[str]) -> None:
         if not root:
             raise ConfigError("source.root: set it to the DexYCB release folder (e.g. source.root=/data/dex-ycb)")
         if not Path(root).is_dir():
-            raise DataError(f"DexYCB root {root} does not exist (expected the raw release folder with "
-                            f"calibration/ and <date>-subject-XX/ folders; set source.root)")
+            raise DataError(f"DexYCB root {root} {'is a file' if Path(root).exists() else 'does not exist'} "
+                            f"(expected the raw release folder with calibration/ and <date>-subject-XX/ "
+                            f"folders; set source.root)")
     refs = [(f"agent.{k}.class_name", (c.get("agent") or {}).get(k, {}).get("class_name"))
             for k in ("actor", "critic", "algorithm") if "agent" in groups]
     for g in ("terms", "task_terms"):
