@@ -238,3 +238,19 @@ def test_ctrl_c_checkpoints_at_the_next_iteration_and_a_second_one_stops_at_once
     assert stop.value.code == 130 and "Traceback" not in err and "stopped at once (a second Ctrl-C)" in err
     assert sorted(p.name for p in (tmp_path / "twice").iterdir() if p.name.endswith((".pt", ".tmp"))) == ["model_0.pt"]
     assert not (tmp_path / "twice" / run_lock.LOCK_NAME).exists()
+
+
+def test_a_read_only_cache_serves_its_hits_and_a_miss_is_one_line(tmp_path, monkeypatch, capsys):
+    from trackrl.validation import validate
+
+    def make(path):
+        with ArtifactWriter(path, stage="human_motion", schema_version=1, config={}) as w:
+            w.attach("blob", b"x")
+    cached("human_motion", "have", tmp_path, make, schema_version=1, log=lambda s: None)
+    real = os.access      # (chmod does not stop root: the read-only mount is simulated)
+    monkeypatch.setattr(os, "access", lambda p, mode: False if str(p).startswith(str(tmp_path)) else real(p, mode))
+    validate(compose("data_pipeline", [f"artifacts_dir={tmp_path}"]), ["stage"])
+    assert "is read-only: only artifacts already in it can be used" in capsys.readouterr().out
+    assert cached("human_motion", "have", tmp_path, make, schema_version=1, log=lambda s: None).path.exists()
+    with pytest.raises(TrackrlError, match=rf"human_motion artifact miss is not in the cache .* {tmp_path / "human_motion"} is read-only"):
+        cached("human_motion", "miss", tmp_path, make, schema_version=1, log=lambda s: None)

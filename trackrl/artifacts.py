@@ -396,7 +396,7 @@ def cached(stage: str, key: str, artifacts_dir: str | os.PathLike, make: Callabl
             return art
         except ArtifactError as e:
             log(f"[trackrl] cached {stage} artifact unusable, recomputing: {e}")
-    atomic.sweep_stale(path.parent, log)   # the temporary files of earlier writers that were killed
+    atomic.prepare_folder(path.parent, f"{stage} artifact {key}", log)   # writable; dead writers' temp files gone
     make(path)
     art = Artifact(path, stage=stage, schema_version=schema_version)
     log(f"[trackrl] wrote {stage} artifact {key} -> {path}")

@@ -188,6 +188,18 @@ def stale_temps(folder: str | os.PathLike) -> list[Path]:
     return found
 
 
+def prepare_folder(folder: str | os.PathLike, what: str, log=print) -> None:
+    """Before ``what`` is written into ``folder``: a read-only place is one line (a read-only cache
+    serves its hits; only a miss needs to write), and the temporary files of dead writers go."""
+    p = Path(folder).absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise TrackrlError(f"{what} is not in the cache and must be built, but {p} is read-only; make it "
+                           f"writable or give artifacts_dir=<a writable folder>")
+    sweep_stale(folder, log)
+
+
 def sweep_stale(folder: str | os.PathLike, log=print) -> list[Path]:
     """Remove :func:`stale_temps` of ``folder`` (a stage does this at its start), naming them."""
     stale = stale_temps(folder)

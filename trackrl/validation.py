@@ -202,6 +202,17 @@ def check_writable(folder: str | os.PathLike, key: str) -> None:
         raise ConfigError(f"{key}={str(folder)!r}: not a writable folder ({e.strerror or e})") from None
 
 
+def check_artifacts_dir(folder: str) -> None:
+    """A writable ``artifacts_dir``; an existing read-only one (a shared, complete cache) is accepted
+    with a warning: its hits need only reads, and a miss is refused when it must write
+    (:func:`trackrl.atomic.prepare_folder`)."""
+    path = Path(folder).absolute()
+    if path.is_dir() and not os.access(path, os.W_OK):
+        print(f"[trackrl] warning: artifacts_dir={folder} is read-only: only artifacts already in it can be used")
+        return
+    check_writable(folder, "artifacts_dir")
+
+
 def check_output_folder(folder: str | os.PathLike, key: str) -> Path:
     """An output folder that can be made where it is to be: not an existing file, under no file, in
     a writable folder. Creates nothing (a refused command leaves no empty folder behind)."""
@@ -270,5 +281,5 @@ def validate(cfg, groups: Iterable[str], *, probe: bool = True) -> dict:
     if probe:
         check_inputs(c, set(groups))
         if "stage" in groups:
-            check_writable(c["artifacts_dir"], "artifacts_dir")
+            check_artifacts_dir(c["artifacts_dir"])
     return c
