@@ -12,9 +12,12 @@ Afterwards the whole work folder is searched for half-written files (``*.tmp``):
     python benchmarks/bad_inputs.py                 # all cases, in a temporary folder (CPU, minutes)
     python benchmarks/bad_inputs.py -k checkpoint   # the cases whose name contains a word
     python benchmarks/bad_inputs.py --keep /tmp/bad # keep the work folder
+    python benchmarks/bad_inputs.py --faults        # only the faults of a run (benchmarks/fault_cases.py)
 
 The cases are in :mod:`benchmarks.bad_input_cases` (fixtures built once: a small synthetic data set,
-its stage-1/2 artifacts and one finished smoke run).
+its stage-1/2 artifacts and one finished smoke run) and, for the faults of a run (two jobs in one
+folder, Ctrl-C, a full disk, a relaunch after a refusal, quoted paths, the commands outside the
+schema), :mod:`benchmarks.fault_cases`.
 """
 
 from __future__ import annotations
@@ -32,8 +35,10 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bad_input_cases import CASES, Case, Work  # noqa: E402
+from fault_cases import FAULTS, release_holders  # noqa: E402
 
-MODULES = {"data": "data_pipeline", "predictor": "trackrl.predictor.train", "run": "trackrl.run"}
+MODULES = {"data": "data_pipeline", "predictor": "trackrl.predictor.train", "run": "trackrl.run",
+           "play": "trackrl.play", "retarget": "trackrl.retarget", "report": "trackrl.report"}
 
 
 def run_command(stage: str, args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
@@ -47,6 +52,12 @@ def classify(case: Case, p: subprocess.CompletedProcess, work: Work) -> tuple[st
     out = p.stdout + p.stderr
     if "Traceback" in out:
         return "traceback", _last_line(p.stderr or p.stdout)
+    if case.expect == "stopped":   # a Ctrl-C: status 130, the stop said so, and nothing lost
+        named = all(s.lower() in out.lower() for s in case.names)
+        ok, why = case.check(work, p) if case.check else (True, "")
+        if p.returncode == 128 + 2 and named and ok:
+            return "handled", why
+        return "silent", f"exit {p.returncode}; " + (why if named else f"did not print {case.names}")
     if p.returncode != 0:
         line = next((ln for ln in p.stderr.splitlines() if ln.startswith("error:")), _first_line(p.stderr))
         named = all(s.lower() in out.lower() for s in case.names)
@@ -69,6 +80,7 @@ def _last_line(text: str) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-k", default="", help="only cases whose name contains this")
+    ap.add_argument("--faults", action="store_true", help="only the fault section (benchmarks/fault_cases.py)")
     ap.add_argument("--keep", default=None, help="work folder to keep (default: a temporary one)")
     args = ap.parse_args()
     folder = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="trackrl-bad-inputs-"))
@@ -78,11 +90,11 @@ def main() -> None:
     work.prepare()
     print(f"fixtures ready in {time.time() - t0:.0f} s ({folder})", flush=True)
     rows, counts = [], {"clear error": 0, "handled": 0, "traceback": 0, "silent": 0}
-    for case in (c for c in CASES if args.k in c.name):
+    for case in (c for c in CASES + FAULTS if args.k in c.name and (not args.faults or c in FAULTS)):
         t = time.time()
         if case.setup:
             case.setup(work)
-        p = run_command(case.stage, work.args(case))
+        p = case.command(work) if case.command else run_command(case.stage, work.args(case))
         outcome, line = classify(case, p, work)
         if case.after and outcome in ("clear error", "handled"):
             ok, why = case.after(work)
@@ -91,6 +103,9 @@ def main() -> None:
         counts[outcome] += 1
         rows.append((case.name, case.kind, outcome, time.time() - t, line))
         print(f"{case.name:<34} {case.kind:<11} {outcome:<12} {time.time() - t:5.1f}s  {line[:110]}", flush=True)
+    release_holders(work)
+    for mount in work.state.get("mounts", []):   # a disk-full case that failed before its own cleanup
+        subprocess.run(["umount", str(mount)], capture_output=True)
     half = sorted(str(p.relative_to(folder)) for p in folder.rglob("*.tmp"))
     print("\n| case | class | outcome |\n|---|---|---|")
     for name, kind, outcome, _s, _line in rows:

@@ -254,3 +254,34 @@ def test_a_read_only_cache_serves_its_hits_and_a_miss_is_one_line(tmp_path, monk
     assert cached("human_motion", "have", tmp_path, make, schema_version=1, log=lambda s: None).path.exists()
     with pytest.raises(TrackrlError, match=rf"human_motion artifact miss is not in the cache .* {tmp_path / 'human_motion'} is read-only"):
         cached("human_motion", "miss", tmp_path, make, schema_version=1, log=lambda s: None)
+
+
+def test_a_real_full_disk_a_small_tmpfs(tmp_path):
+    import shutil
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if not shutil.which("mount") or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(disk)],
+                                                   capture_output=True).returncode:
+        pytest.skip("no tmpfs can be mounted here (the fault-injection tests above cover it)")
+    try:
+        with pytest.raises(TrackrlError, match=rf"disk full writing {disk / 'a.mcap'} .*: [0-9.]+ \w+ free there"):
+            with ArtifactWriter(disk / "a.mcap", stage="s", schema_version=1, config={}) as w:
+                w.attach("blob", os.urandom(200_000))
+        assert list(disk.iterdir()) == []                 # the disk is as empty as before
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
+
+
+def test_the_benchmarks_fault_section_classifies_a_command(tmp_path):
+    sys.path[:0] = [str(REPO / "benchmarks")]
+    try:
+        from bad_inputs import classify, run_command
+        from fault_cases import FAULTS, Work
+    finally:
+        del sys.path[:1]
+    case = next(c for c in FAULTS if c.name == "task=_base")
+    work = Work(tmp_path, run_command)
+    p = run_command(case.stage, work.args(case))
+    assert classify(case, p, work)[0] == "clear error" and p.returncode == 2
+    assert not (tmp_path / "runs").exists()               # refused before Hydra made the run folder

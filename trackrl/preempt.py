@@ -70,6 +70,20 @@ def interruptible() -> Iterator[None]:
         raise SystemExit(128 + INTERRUPT) from None
 
 
+@contextlib.contextmanager
+def exit_quietly() -> Iterator[None]:
+    """Around a command's whole run: once it is exiting (stopped, its checkpoint written, or refused),
+    a further Ctrl-C has nothing left to stop and is ignored — else it lands in the interpreter's
+    teardown (warp's, torch's, TensorBoard's threads) and the process dies of SIGINT instead of
+    ending with its own status."""
+    try:
+        yield
+    except SystemExit:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(INTERRUPT, signal.SIG_IGN)
+        raise
+
+
 def received() -> int | None:
     """The first stop signal caught so far in this process (None: none)."""
     return _received[0] if _received else None

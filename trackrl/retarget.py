@@ -37,7 +37,10 @@ def main() -> None:
 
     with user_errors():
         check_internal_choices(sys.argv[1:])
-    hydra_main()
+    from trackrl.preempt import exit_quietly
+
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.preempt)
+        hydra_main()
 
 
 if __name__ == "__main__":

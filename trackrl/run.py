@@ -34,8 +34,8 @@ def main() -> None:
 
     from runners import launch
 
-    with user_errors(), launch.guard(sys.argv[1:]) as args:   # the typed folder locked, a refusal undone
-        sys.argv[1:] = args
+    with preempt.exit_quietly(), user_errors(), launch.guard(sys.argv[1:]) as args:   # the typed folder locked,
+        sys.argv[1:] = args                                     # a refusal undone (runners.launch)
         hydra_main()
 
 

@@ -26,7 +26,10 @@ def main() -> None:
     """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
     with user_errors():
         check_run_dir(sys.argv[1:])
-    hydra_main()
+    from trackrl.preempt import exit_quietly
+
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.preempt)
+        hydra_main()
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="predictor_train", version_base="1.3")
