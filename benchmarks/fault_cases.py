@@ -114,8 +114,8 @@ def _sigint_stage2(work: Work):
         shutil.copytree(work.art / "human_motion", art / "human_motion")
     work.state["sigint2"] = art
     args = [a for a in work.common("predictor", "synthetic", art) if not a.startswith("predictor.train.epochs")]
-    return _interrupt("predictor", args + ["predictor.train.epochs=500", f"hydra.run.dir={work.folder / 'hydra' / 'sigint2'}"],
-                      "M params", 1, delay=1.0)
+    args += ["predictor.train.epochs=500", f"hydra.run.dir={work.folder / 'hydra' / 'sigint2'}"]
+    return _interrupt("predictor", args, "M params", 1, delay=1.0)   # a second into its first epoch
 
 
 def _stage2_checkpoint(work: Work, p) -> tuple[bool, str]:
@@ -140,7 +140,8 @@ INJECT = ("import errno, runpy, sys; import trackrl.atomic as a; real = a._open\
           "    def write(s, d): raise OSError(errno.ENOSPC, 'No space left on device')\n"
           "    def __getattr__(s, n): return getattr(s.f, n)\n"
           "    def __enter__(s): return s\n    def __exit__(s, *e): s.f.close()\n"
-          "a._open = Full; sys.argv[0] = sys.argv[1]; del sys.argv[1]; runpy.run_module(sys.argv[0], run_name='__main__')")
+          "a._open = Full; sys.argv[0] = sys.argv[1]; del sys.argv[1]\n"
+          "runpy.run_module(sys.argv[0], run_name='__main__')")
 
 
 def _disk_full(stage: str, where: str, size: str):
@@ -246,7 +247,8 @@ FAULTS = [
          names=("meta.yml: file missing",), setup=_lenient_build, base="dexycb"),
     Case("task=_base", R, F, ["task=_base"], names=("_base", "grasp_lift")),
     Case("num_envs too many", R, F, ["num_envs=100000000"], names=("num_envs=100000000", "free")),
-    Case("play steps=abc", "play", F, lambda w: [f"run={w.base_run}", "steps=abc"], names=("steps", "abc"), base="bare"),
+    Case("play steps=abc", "play", F, lambda w: [f"run={w.base_run}", "steps=abc"], names=("steps", "abc"),
+         base="bare"),
     Case("play corrupt checkpoint", "play", F, lambda w: [f"run={w.base_run}", f"checkpoint={w.folder / 'torn.pt'}"],
          setup=lambda w: garble(w.folder / "torn.pt"), names=("torn.pt", "not a loadable"), base="bare"),
     Case("play out= a file", "play", F, lambda w: [f"run={w.base_run}", f"out={w.folder / 'a_file'}"],

@@ -70,6 +70,7 @@ def check_physics_memory(mj_model, host_data, device, nworld: int, nconmax: int,
     need = fixed + nworld * per_world
     if need > free:
         fit = max((free - fixed) // per_world, 0)
-        raise ConfigError(f"num_envs={nworld}: the physics alone needs about {readable_size(need)} ({readable_size(per_world)} "
-                          f"per world with sim.njmax={njmax}, sim.nconmax={nconmax}), but {device} has "
-                          f"{readable_size(free)} free; at most about {fit} worlds fit (lower num_envs, or sim.njmax)")
+        raise ConfigError(f"num_envs={nworld}: the physics alone needs about {readable_size(need)} "
+                          f"({readable_size(per_world)} per world with sim.njmax={njmax}, sim.nconmax={nconmax}), "
+                          f"but {device} has {readable_size(free)} free; at most about {fit} worlds fit (lower "
+                          f"num_envs, or sim.njmax)")

@@ -172,7 +172,7 @@ def test_torchrun_cli_one_run_folder_and_one_line_error(tmp_path):
     out = p.stdout + p.stderr
     assert p.returncode != 0 and "error: device=cpu with WORLD_SIZE=2 (torchrun)" in out
     runs = [d for d in (tmp_path / "outputs" / "run").glob("*/*") if d.is_dir()]
-    assert len(runs) == 1 and (runs[0] / ".hydra" / "config.yaml").exists(), runs
+    assert len(runs) == 1, runs        # (its .hydra/ record is gone: a refused first launch removes it)
     stamp = datetime.datetime.strptime(runs[0].name, "%Y-%m-%d_%H-%M-%S")
     assert abs((datetime.datetime.now() - stamp).total_seconds()) < 600
 

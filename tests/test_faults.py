@@ -252,7 +252,8 @@ def test_a_read_only_cache_serves_its_hits_and_a_miss_is_one_line(tmp_path, monk
     validate(compose("data_pipeline", [f"artifacts_dir={tmp_path}"]), ["stage"])
     assert "is read-only: only artifacts already in it can be used" in capsys.readouterr().out
     assert cached("human_motion", "have", tmp_path, make, schema_version=1, log=lambda s: None).path.exists()
-    with pytest.raises(TrackrlError, match=rf"human_motion artifact miss is not in the cache .* {tmp_path / 'human_motion'} is read-only"):
+    folder = tmp_path / "human_motion"
+    with pytest.raises(TrackrlError, match=rf"human_motion artifact miss is not in the cache .* {folder} is read-only"):
         cached("human_motion", "miss", tmp_path, make, schema_version=1, log=lambda s: None)
 
 
