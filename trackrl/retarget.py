@@ -16,13 +16,31 @@ from trackrl.stage import CONF_DIR, setup_torch, user_errors
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="retarget", version_base="1.3")
-def main(cfg) -> None:
+def hydra_main(cfg) -> None:
+    from trackrl.config_schema import RETARGET_COMMAND
+    from trackrl.validation import validate
+
     with user_errors():
+        validate(cfg, RETARGET_COMMAND)   # every value typed and in range before stage 1 or the IK runs
         setup_torch(str(cfg["device"]))
         art = retargeted_artifact(cfg)
         s = summary(art)
         print(f"[trackrl] {art.path}\n[trackrl] {s['robot']}: {s['sequences']} sequences, {s['frames']} frames, "
               f"fingertip error mean {s['error_mm']['mean']:.1f} mm / p95 {s['error_mm']['p95']:.1f} mm")
+
+
+def main() -> None:
+    """The command-line checks before Hydra composes (an internal config group, e.g. ``robot=_x``)."""
+    import sys
+
+    from trackrl.stage import check_internal_choices
+
+    with user_errors():
+        check_internal_choices(sys.argv[1:])
+    from trackrl.preempt import exit_quietly
+
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.preempt)
+        hydra_main()
 
 
 if __name__ == "__main__":

@@ -202,6 +202,33 @@ def check_writable(folder: str | os.PathLike, key: str) -> None:
         raise ConfigError(f"{key}={str(folder)!r}: not a writable folder ({e.strerror or e})") from None
 
 
+def check_artifacts_dir(folder: str) -> None:
+    """A writable ``artifacts_dir``; an existing read-only one (a shared, complete cache) is accepted
+    with a warning: its hits need only reads, and a miss is refused when it must write
+    (:func:`trackrl.atomic.prepare_folder`)."""
+    path = Path(folder).absolute()
+    if path.is_dir() and not os.access(path, os.W_OK):
+        print(f"[trackrl] warning: artifacts_dir={folder} is read-only: only artifacts already in it can be used")
+        return
+    check_writable(folder, "artifacts_dir")
+
+
+def check_output_folder(folder: str | os.PathLike, key: str) -> Path:
+    """An output folder that can be made where it is to be: not an existing file, under no file, in
+    a writable folder. Creates nothing (a refused command leaves no empty folder behind)."""
+    path = Path(folder).absolute()
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{key}={str(folder)!r}: is an existing file, not a folder; give a folder (made if missing)")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{key}={str(folder)!r}: {parent} is a file, so no folder can be made under it")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{key}={str(folder)!r}: {parent} is not writable")
+    return path
+
+
 def check_inputs(c: dict, groups: set[str]) -> None:
     """What must exist on disk: the DexYCB root, a custom robot's MJCF file."""
     src = c.get("source") or {}
@@ -210,8 +237,9 @@ def check_inputs(c: dict, groups: set[str]) -> None:
         if not root:
             raise ConfigError("source.root: set it to the DexYCB release folder (e.g. source.root=/data/dex-ycb)")
         if not Path(root).is_dir():
-            raise DataError(f"DexYCB root {root} does not exist (expected the raw release folder with "
-                            f"calibration/ and <date>-subject-XX/ folders; set source.root)")
+            raise DataError(f"DexYCB root {root} {'is a file' if Path(root).exists() else 'does not exist'} "
+                            f"(expected the raw release folder with calibration/ and <date>-subject-XX/ "
+                            f"folders; set source.root)")
     refs = [(f"agent.{k}.class_name", (c.get("agent") or {}).get(k, {}).get("class_name"))
             for k in ("actor", "critic", "algorithm") if "agent" in groups]
     for g in ("terms", "task_terms"):
@@ -253,5 +281,5 @@ def validate(cfg, groups: Iterable[str], *, probe: bool = True) -> dict:
     if probe:
         check_inputs(c, set(groups))
         if "stage" in groups:
-            check_writable(c["artifacts_dir"], "artifacts_dir")
+            check_artifacts_dir(c["artifacts_dir"])
     return c
