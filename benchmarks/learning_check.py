@@ -60,9 +60,15 @@ def needs_predictor(reward: str, overrides: list[str]) -> bool:
 
 
 def curves_of(run_dir: Path) -> list[dict]:
+    """A run's per-iteration curves: its run.mcap's, or (a run still training, or stopped) its newest
+    checkpoint's."""
+    from runners.runner import newest_loadable_checkpoint
     from trackrl.artifacts import Artifact
 
-    return list(Artifact(run_dir / "run.mcap").messages("/train/iteration"))
+    if (run_dir / "run.mcap").exists():
+        return list(Artifact(run_dir / "run.mcap").messages("/train/iteration"))
+    found = newest_loadable_checkpoint(run_dir)
+    return [] if found is None else list((found[2].get("infos") or {}).get("curves", []))
 
 
 def _get(row: dict, key: str) -> float:
@@ -130,7 +136,11 @@ def main(argv=None) -> int:
     p.add_argument("--no-gate", action="store_true", help="exit 0 whatever the gate says (diagnostic runs)")
     p.add_argument("--out", default=str(ROOT / "outputs" / "learning_check" / time.strftime("%Y-%m-%d_%H-%M-%S")))
     p.add_argument("overrides", nargs="*", help="extra Hydra overrides for every run (after --)")
+    p.add_argument("--report", default=None, metavar="DIR",
+                   help="only print the tables and gate of the run folders DIR/<name> (names: --rewards)")
     args = p.parse_args(argv)
+    if args.report:
+        return report(Path(args.report), [r for r in args.rewards.split(",") if r], args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
@@ -147,19 +157,25 @@ def main(argv=None) -> int:
         log = open(out / f"{r}.log", "w")
         procs[r] = (subprocess.Popen([sys.executable, "-m", "trackrl.run", *run_overrides(r, args, out)],
                                      cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT), log)
-    failed, gate_failed = [], []
+    failed = []
     for r, (proc, log) in procs.items():
         if proc.wait() != 0:
             failed.append(r)
         log.close()
     print(f"[learning_check] {len(rewards)} runs in {(time.time() - started) / 60:.1f} min wall; "
           f"folders under {out}")
-    for r in rewards:
+    return report(out, rewards, args, failed)
+
+
+def report(out: Path, names: list[str], args, failed=()) -> int:
+    """Print each run's table and gate; 1 if a run crashed or (without --no-gate) failed the gate."""
+    gate_failed = []
+    for r in names:
         if r in failed:
             print(f"== {r}: FAILED, see {out / (r + '.log')}")
             print("".join(open(out / f"{r}.log").readlines()[-15:]))
             continue
-        text, summary = table(f"reward={r}", curves_of(out / r), args.every)
+        text, summary = table(f"{r}", curves_of(out / r), args.every)
         print(text)
         sw = summary["swing"]
         ok = sw is not None and sw["end"] <= args.end_mm and sw["excursion"] <= args.excursion_mm
