@@ -42,9 +42,12 @@ def _mean(rows: list[dict], get) -> float:
 
 def score(curves: list[dict]) -> tuple[float, float, float]:
     """(success, lifted, -closest fingertip m), each the mean of the last ``TAIL`` iterations: success
-    first; before any success, lifting; before any lift, how close the hand comes."""
+    first (of the episodes that started at home); before any success, lifting; before any lift, how
+    close the hand comes."""
     tail = curves[-TAIL:]
-    return (_mean(tail, lambda r: r.get("success_rate")),
+    # a run with the reset curriculum (envs/pregrasp.py) is scored on its episodes that started at home
+    home = lambda r: r.get("log", {}).get("Episode/success_home", r.get("success_rate"))
+    return (_mean(tail, home),
             _mean(tail, lambda r: r.get("log", {}).get("Metrics/lifted")),
             -_mean(tail, lambda r: r.get("log", {}).get("Metrics/closest_fingertip_m")))
 
