@@ -15,6 +15,16 @@ Observation layout (the env's stage boundary, ``envs/env.py``):
   O objects x P points x xyz. Each object's P points go through the shared MLP and are max-pooled
   (order-invariant), giving O x ``pointnet_dims[-1]`` features concatenated after the 1-D latent.
   Point clouds are not normalised (they are metres in the world frame, O(1) already).
+
+Speed options (``conf/speed``, off by default). ``pool_first``: the last point layer's activation is
+applied after the max-pool instead of before — for a non-decreasing activation max(f(y)) = f(max(y)),
+in floating point too (rounding is monotone), so the forward is the same while the activation and its
+backward run on [N, O, F] instead of [N, O, P, F]; the gradients differ only where points tie after the
+activation but not before it (an ELU saturated at -1, where its slope is < 1e-7). ``share_pointnet``
+(:meth:`PointNetMLPModel.share_encoders`): the critic uses the actor's encoders, and a critic call on
+the cloud tensor the actor has just encoded (same object, version, weights and grad mode) reuses that
+encoding: one PointNet pass per minibatch instead of two — a different model (the critic's value loss
+trains the actor's encoder), so an explicit option, like rsl-rl's ``share_cnn_encoders``.
 """
 
 from __future__ import annotations
@@ -30,13 +40,21 @@ from rsl_rl.modules import EmpiricalNormalization, HiddenState
 from rsl_rl.utils import resolve_nn_activation
 
 
+# activations f with max(f(y)) == f(max(y)) (non-decreasing); crelu, gelu, swish, mish are not
+MONOTONE_ACTIVATIONS = ("elu", "selu", "relu", "lrelu", "tanh", "sigmoid", "softplus", "identity")
+
+
 class PointNetEncoder(nn.Module):
     """Shared per-point MLP then max-pool over each object's points: [N, O*P*3] -> [N, O*F]."""
 
     def __init__(self, num_points: int, dims: list[int] | tuple[int, ...] = (64, 64, 64),
-                 activation: str = "elu") -> None:
+                 activation: str = "elu", pool_first: bool = False) -> None:
         super().__init__()
+        if pool_first and activation not in MONOTONE_ACTIVATIONS:
+            raise ValueError(f"pool_first needs a non-decreasing activation ({', '.join(MONOTONE_ACTIVATIONS)}), "
+                             f"got {activation!r}")
         self.num_points = int(num_points)
+        self.pool_first = bool(pool_first)
         layers, width = [], 3
         for d in dims:  # an activation after every layer, the last included (PointNet: pool of ReLU features)
             layers += [nn.Linear(width, int(d)), resolve_nn_activation(activation)]
@@ -47,7 +65,10 @@ class PointNetEncoder(nn.Module):
     def forward(self, flat_cloud: torch.Tensor) -> torch.Tensor:
         n = flat_cloud.shape[0]
         points = flat_cloud.reshape(n, -1, self.num_points, 3)          # [N, O, P, 3]
-        features = self.point_mlp(points).amax(dim=2)                    # [N, O, F]
+        if self.pool_first:   # the same modules (and state_dict), the last activation after the pool
+            features = self.point_mlp[-1](self.point_mlp[:-1](points).amax(dim=2))
+        else:
+            features = self.point_mlp(points).amax(dim=2)                # [N, O, F]
         return features.reshape(n, -1)                                   # [N, O*F]
 
 
@@ -68,6 +89,7 @@ class PointNetMLPModel(MLPModel):
         num_points: int = 100,
         pointnet_dims: list[int] | tuple[int, ...] = (64, 64, 64),
         value_normalization: bool = False,
+        pool_first: bool = False,
     ) -> None:
         self.cloud_groups_cfg = list(cloud_groups)
         self.num_points = int(num_points)
@@ -83,8 +105,9 @@ class PointNetMLPModel(MLPModel):
             self.cloud_latent_dim += flat_dim // (self.num_points * 3) * feature_dim
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, obs_normalization,
                          distribution_cfg)
-        self.encoders = nn.ModuleDict({g: PointNetEncoder(self.num_points, pointnet_dims, activation)
+        self.encoders = nn.ModuleDict({g: PointNetEncoder(self.num_points, pointnet_dims, activation, pool_first)
                                        for g in self.obs_groups_cloud})
+        self._encoded: dict | None = None   # share_encoders(): the last encoding, shared with the other model
         # Value normalisation (critic): the MLP learns returns in units of their running std
         # (rl_games' normalize_value, as the released code trains); forward() hands PPO values in
         # reward units unless ``output_normalized`` is set — by runners.ppo for its update only.
@@ -123,8 +146,34 @@ class PointNetMLPModel(MLPModel):
         latent_1d = super().get_latent(obs)
         if not self.obs_groups_cloud:
             return latent_1d
-        clouds = [self.encoders[g](obs[g]) for g in self.obs_groups_cloud]
+        clouds = [self._encode(g, obs[g]) for g in self.obs_groups_cloud]
         return torch.cat([latent_1d, *clouds], dim=-1)
+
+    def share_encoders(self, other: "PointNetMLPModel") -> None:
+        """Use ``other``'s encoders (and its last encoding, see the module docstring) from now on."""
+        if not isinstance(other, PointNetMLPModel):
+            raise ValueError(f"share_pointnet needs two PointNetMLPModels, got {type(other).__name__}")
+        mine = {g: d for g, d in zip(self.obs_groups_cloud, self.cloud_dims)}
+        theirs = {g: d for g, d in zip(other.obs_groups_cloud, other.cloud_dims)}
+        if mine != theirs or repr(self.encoders) != repr(other.encoders):
+            raise ValueError(f"share_pointnet needs the same cloud groups and PointNet in actor and critic "
+                             f"(got {mine} and {theirs})")
+        self.encoders = other.encoders
+        self._encoded = other._encoded = other._encoded if other._encoded is not None else {}
+
+    def _encode(self, group: str, cloud: torch.Tensor) -> torch.Tensor:
+        if self._encoded is None:
+            return self.encoders[group](cloud)
+        enc = self.encoders[group]
+        # a hit needs the same tensor unchanged, the same weights (optimizer steps bump _version) and grad mode
+        key = (cloud._version, tuple(p._version for p in enc.parameters()), torch.is_grad_enabled(),
+               torch.is_inference_mode_enabled(), torch.is_autocast_enabled(cloud.device.type))
+        hit = self._encoded.get(group)
+        if hit is not None and hit[0] is cloud and hit[1] == key:
+            return hit[2]
+        out = enc(cloud)
+        self._encoded[group] = (cloud, key, out)
+        return out
 
     def as_jit(self) -> nn.Module:
         raise NotImplementedError("PointNetMLPModel exports to ONNX only (runners/export.py)")

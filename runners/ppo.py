@@ -27,22 +27,38 @@ clips and steps). ``bounds_loss_coef > 0`` adds the released code's bounds loss 
 the means inside the action box the env clips to. ``DAPGPPO`` adds its behaviour-cloning term.
 Each extra loss is reported in the update's loss dict under its name.
 
+Speed options (``conf/speed``, set by :func:`runners.speed.apply_speed`; none is on by default).
+``fused_optimizer``: the optimiser rebuilt with ``fused=True`` (one kernel per step for all
+parameters instead of a multi-tensor loop; same update up to float rounding). ``share_pointnet``: the
+critic uses the actor's PointNet (:meth:`runners.models.PointNetMLPModel.share_encoders`; a different
+model); the optimiser then holds each shared parameter once. :meth:`compile` is rsl-rl's
+``torch.compile`` of actor and critic with static shapes (the rollout's and the minibatch's batch sizes
+are fixed: one specialised graph each instead of a dynamic-shape graph), after a one-line check that
+``torch.compile`` works on this device at all. The extra losses' values are kept on the device until
+the end of the update (no host sync per minibatch of ours; rsl-rl's own ``.item()`` calls remain).
+
 Configure with ``algorithm.class_name: runners.ppo:CappedLrPPO`` (conf/agent/ppo.yaml).
 """
 
 from __future__ import annotations
 
+import inspect
+import warnings
+from itertools import chain
 from typing import Callable
 
 import torch
 from rsl_rl.algorithms import PPO
+
+from trackrl.errors import ConfigError
 
 ACTION_SOFT_BOUND = 1.1   # rl_games' soft bound of the bounds loss (actions are clipped to [-1, 1])
 
 
 class CappedLrPPO(PPO):
     def __init__(self, *args, max_learning_rate: float = 1e-2, min_learning_rate: float = 1e-5,
-                 bounds_loss_coef: float = 0.0, **kwargs) -> None:
+                 bounds_loss_coef: float = 0.0, fused_optimizer: bool = False, share_pointnet: bool = False,
+                 **kwargs) -> None:
         if not 0.0 < min_learning_rate <= max_learning_rate:
             raise ValueError(f"need 0 < min_learning_rate ({min_learning_rate}) <= max_learning_rate "
                              f"({max_learning_rate})")
@@ -51,7 +67,14 @@ class CappedLrPPO(PPO):
         # Set before PPO.__init__, whose `self.learning_rate = learning_rate` goes through the setter.
         self.max_learning_rate = float(max_learning_rate)
         self.min_learning_rate = float(min_learning_rate)
-        super().__init__(*args, **kwargs)
+        if share_pointnet:   # before PPO.__init__ builds the optimiser; args[:2] / kwargs: actor, critic
+            actor, critic = (args[0], args[1]) if len(args) >= 2 else (kwargs["actor"], kwargs["critic"])
+            critic.share_encoders(actor)
+        with warnings.catch_warnings():   # shared parameters appear twice in rsl-rl's chain; rebuilt below
+            warnings.filterwarnings("ignore", message=".*duplicate parameters.*")
+            super().__init__(*args, **kwargs)
+        if share_pointnet or fused_optimizer:
+            self.optimizer = self._rebuilt_optimizer(bool(fused_optimizer))
         for group in self.optimizer.param_groups:  # the optimiser was built with the uncapped value
             group["lr"] = self.learning_rate
         self.bounds_loss_coef = float(bounds_loss_coef)
@@ -86,7 +109,7 @@ class CappedLrPPO(PPO):
                 continue
             # retain_graph: a term may share the minibatch's graph with PPO's loss (bounds loss)
             loss.backward(retain_graph=True)
-            self._extra_stats.setdefault(name, []).append(float(loss.detach()))
+            self._extra_stats.setdefault(name, []).append(loss.detach())   # read once, after the update
 
     # ------------------------------------------------------------ update
     def update(self) -> dict[str, float]:
@@ -107,7 +130,46 @@ class CappedLrPPO(PPO):
                 self.critic.output_normalized = False
         for name in self.extra_losses:
             vals = self._extra_stats.get(name, [])
-            losses[name] = sum(vals) / len(vals) if vals else 0.0
+            losses[name] = float(torch.stack(vals).double().mean()) if vals else 0.0
         if norm is not None:
             losses["value_std"] = float(norm.std.mean())   # running std of returns (reward units)
         return losses
+
+    # ------------------------------------------------------------ speed options
+    def _rebuilt_optimizer(self, fused: bool) -> torch.optim.Optimizer:
+        """rsl-rl's optimiser class over each parameter once, ``fused=True`` if asked."""
+        cls = type(self.optimizer)
+        params = list({id(p): p for p in chain(self.actor.parameters(), self.critic.parameters())}.values())
+        kwargs = {}
+        if fused:
+            if "fused" not in inspect.signature(cls).parameters:
+                raise ConfigError(f"speed.fused_adam: torch {torch.__version__}'s {cls.__name__} has no fused "
+                                  f"implementation (agent.algorithm.optimizer: adam or adamw)")
+            kwargs["fused"] = True
+        try:
+            return cls(params, lr=self.learning_rate, **kwargs)
+        except (RuntimeError, ValueError) as e:   # e.g. a device without a fused kernel
+            raise ConfigError(f"speed.fused_adam: torch refused a fused {cls.__name__} on {self.device} "
+                              f"({str(e).splitlines()[0]})") from None
+
+    def compile(self, mode: str | None = None) -> None:
+        if mode is None:
+            return super().compile(None)
+        if mode in ("reduce-overhead", "max-autotune"):   # rsl-rl's reason: replay overwrites the outputs
+            raise ConfigError(f"speed.compile={mode}: CUDA-graph modes are incompatible with PPO's actor/critic "
+                              f"calls; use default, max-autotune-no-cudagraphs or null")
+        check_compile(mode, str(self.device))
+        self.actor = torch.compile(self._raw_actor, mode=mode, dynamic=False)
+        self.critic = torch.compile(self._raw_critic, mode=mode, dynamic=False)
+
+
+def check_compile(mode: str, device: str) -> None:
+    """One line (ConfigError) if ``torch.compile`` cannot build a kernel here (no compiler, no triton,
+    an unknown mode), instead of a traceback at the rollout's first forward pass."""
+    try:
+        x = torch.ones(4, device=device)
+        torch.compile(lambda t: torch.nn.functional.elu(t) * 2.0, mode=mode, dynamic=False)(x)
+    except Exception as e:  # noqa: BLE001  (inductor raises many kinds; all mean "not here")
+        msg = str(e).strip().splitlines()
+        raise ConfigError(f"speed.compile={mode}: torch.compile is unavailable on {device} "
+                          f"({type(e).__name__}: {msg[0] if msg else ''})") from None

@@ -48,6 +48,10 @@ def comparable(config: dict) -> dict:
     c = copy.deepcopy(dict(config or {}))
     for key in FREE_KEYS:
         c.pop(key, None)
+    # the speed group says how fast, not what is trained (a checkpoint written before one of its options
+    # existed still continues), except share_pointnet, which makes the critic use the actor's PointNet
+    if (c.pop("speed", None) or {}).get("share_pointnet"):
+        c["speed"] = {"share_pointnet": True}
     return json.loads(json.dumps(c))
 
 

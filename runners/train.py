@@ -12,7 +12,8 @@ Order of work:
    and a run that already finished there is not trained again; learn up to ``agent.max_iterations``.
    A stop signal (:mod:`trackrl.preempt`) ends learning after the current iteration with a checkpoint.
    Steps 1-3 are :func:`build_stage3` (the end-to-end benchmark builds the same pieces with it); the
-   ``speed`` group picks the host-sync policy of the step loop and Π_h's CUDA graph / side stream.
+   ``speed`` group picks the host-sync policy of the step loop, Π_h's CUDA graph / side stream and
+   the PPO update's fused optimiser, torch.compile and PointNet options (:mod:`runners.speed`).
 4. Reset the worlds and roll the deterministic policy out for ``eval.steps`` steps (recorded:
    :mod:`runners.rollout`), export the actor to ONNX (with the observation layout, joint names and
    action scaling as metadata), write ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
@@ -42,6 +43,7 @@ from runners.export import export_actor_onnx, policy_metadata
 from runners.rollout import rollout
 from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, train_cfg_from
+from runners.speed import apply_speed
 from runners.tracking import TRACK_FUNC, TrackingReward
 from trackrl import preempt
 from trackrl.artifacts import Artifact
@@ -219,6 +221,7 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
     agent = c["agent"]
     if c["reward"].get("algorithm"):  # a baseline preset brings its PPO subclass (conf/reward/amp.yaml, dapg.yaml)
         agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
+    agent = apply_speed(agent, c["speed"])
     per_step = bool(c["speed"]["per_step_checks"])
     nan_checks = bool(agent["check_for_nan"])
     # without per-step checks the env wrapper checks rsl-rl's NaN conditions once per rollout instead

@@ -183,7 +183,9 @@ SOURCE = [
     Fs(f"{_GEN}.noise_mm", 0.0, length=2, **OPT), I(f"{_GEN}.label_cameras", 1, **OPT),
 ]
 
-SPEED = [B("speed.per_step_checks"), B("speed.pi_h_graph"), B("speed.pi_h_prefetch")]
+SPEED = [B("speed.per_step_checks"), B("speed.pi_h_graph"), B("speed.pi_h_prefetch"), B("speed.fused_adam"),
+         C("speed.compile", "default", "max-autotune-no-cudagraphs", null=True), B("speed.pool_first"),
+         B("speed.share_pointnet")]
 RENDER = [I("render.width", 16), I("render.height", 16), I("render.world", 0), I("render.tensorboard_width", 16)]
 
 GROUPS: dict[str, list[Rule]] = {
