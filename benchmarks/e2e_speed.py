@@ -19,11 +19,9 @@ per-step bookkeeping; ``returns`` GAE; ``update`` the PPO update; ``other`` the 
 (rsl-rl's loop, its NaN check, logging). Shares are of the timed iteration; with timers on, a
 prefetched Π_h cannot overlap, so the overlap shows in the end-to-end figure only.
 
-A variant is options joined by ``+`` (``default`` = the config as it is): ``baseline`` host syncs
-every control step (``speed.per_step_checks``: the behaviour before issue 13), ``graph`` Π_h's step
-as a CUDA graph, ``prefetch`` Π_h on a side stream overlapping the physics, ``mb<K>k`` PPO minibatch
-of K*1024 (released code 32768 = ``mb32k``), ``bf16`` rsl-rl's mixed-precision update, ``compile``
-rsl-rl's torch.compile of actor and critic, ``fp32pi`` Π_h in float32. ``--predictor``: a
+A variant is options joined by ``+`` (``benchmarks/e2e_variants.py`` lists them: the step loop's,
+the PPO update's, sample reuse); a variant that fails (an OOM, a compile error) prints its error and
+the others still run; ``--budget-s`` skips the variants that would start after it. ``--predictor``: a
 predictor.mcap path, a predictor preset (the stage-2 cache; trained if missing) or
 ``random-<preset>`` (that architecture with random weights: speed only). Extra arguments are Hydra
 overrides of the run config for every variant (``num_envs`` and ``device`` come from the flags).
@@ -39,7 +37,6 @@ import datetime
 import gc
 import json
 import os
-import re
 import sys
 import tempfile
 import time
@@ -56,59 +53,14 @@ import torch  # noqa: E402
 from runners.distributed import RankInfo  # noqa: E402
 from runners.train import build_stage3  # noqa: E402
 from trackrl.devices import resolve_device  # noqa: E402
-from trackrl.stage import CONF_DIR, compose, setup_torch, to_dict  # noqa: E402
+from trackrl.stage import compose, setup_torch, to_dict  # noqa: E402
 
-OPTIONS = {
-    "default": [],
-    "baseline": ["speed.per_step_checks=true"],
-    "graph": ["speed.pi_h_graph=true"],
-    "prefetch": ["speed.pi_h_prefetch=true"],
-    "bf16": ["++agent.algorithm.use_mixed_precision=true"],
-    "compile": ["++agent.torch_compile_mode=default"],
-    "fp32pi": ["reward.terms.track.params.dtype=float32"],
-}
-LADDER = ["baseline", "default", "graph", "graph+prefetch", "graph+prefetch+mb32k",
-          "graph+prefetch+mb32k+bf16", "graph+prefetch+mb32k+bf16+compile"]
+from benchmarks.e2e_variants import LADDER, OPTIONS, predictor_overrides, variant_overrides  # noqa: E402,F401
+
 PARTS = {"physics": "physics", "env": "env (obs, rewards, resets)", "pi_h": "Π_h decode",
          "policy": "policy inference", "storage": "rollout storage", "returns": "returns (GAE)",
          "update": "PPO update", "other": "other (loop, logging)"}
 STEP_PARTS = ("physics", "env", "pi_h", "policy", "storage")
-
-
-def variant_overrides(variant: str) -> list[str]:
-    out = []
-    for opt in variant.split("+"):
-        mb = re.fullmatch(r"mb(\d+)k", opt)
-        if mb:
-            out.append(f"agent.minibatch_size={int(mb.group(1)) * 1024}")
-        elif opt in OPTIONS:
-            out += OPTIONS[opt]
-        else:
-            raise SystemExit(f"--variants: unknown option {opt!r} in {variant!r}; known: "
-                             f"{', '.join(OPTIONS)}, mb<K>k")
-    return out
-
-
-def predictor_overrides(spec: str, workdir: Path) -> tuple[list[str], str]:
-    """Hydra overrides that give the tracking term the predictor ``spec``; and its description."""
-    presets = sorted(f.stem for f in (CONF_DIR / "predictor").glob("*.yaml"))
-    preset = spec[len("random-"):] if spec.startswith("random-") else spec
-    if not Path(spec).is_file() and preset not in presets:
-        raise SystemExit(f"--predictor {spec}: neither a predictor.mcap file nor a preset "
-                         f"({', '.join(presets)}, or random-<preset>)")
-    if spec.startswith("random-"):
-        from trackrl.artifacts import ArtifactWriter
-        from trackrl.predictor import SCHEMA_VERSION, STAGE, build_model
-
-        model = build_model(to_dict(compose("run", [f"predictor={preset}"]))["predictor"]["model"])
-        path = workdir / f"{spec}.mcap"
-        with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION, config={"random": preset}) as w:
-            w.attach_torch("model.pt", {"model_config": model.cfg.to_dict(), "state_dict": model.state_dict()})
-        n = sum(p.numel() for p in model.parameters())
-        return [f"reward.terms.track.params.artifact={path}"], f"{preset} preset, random weights ({n / 1e6:.2f} M)"
-    if Path(spec).is_file():
-        return [f"reward.terms.track.params.artifact={Path(spec).resolve()}"], spec
-    return [f"predictor={spec}"], f"{spec} preset (stage-2 cache)"
 
 
 class Timers:
@@ -180,6 +132,9 @@ def sync_sites(records, steps: int) -> list[dict]:
 
 def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bool = False) -> dict:
     c = to_dict(compose("run", base + variant_overrides(name)))
+    # each variant's models are new instances of the same classes: without a reset, torch.compile's
+    # per-code-object recompile limit fills up over the variants and later ones would silently run eager
+    torch._dynamo.reset()
     device = resolve_device(str(c["device"]), RankInfo.from_env())
     setup_torch(device)
     print(f"[e2e_speed] {name}: building ...", flush=True)
@@ -260,7 +215,8 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
     result = {
         "variant": name, "overrides": variant_overrides(name), "build_s": build_s,
         "num_envs": b.env.num_envs, "steps_per_env": steps,
-        "num_mini_batches": int(runner.alg.num_mini_batches), "iteration_s": mean(plain),
+        "num_mini_batches": int(runner.alg.num_mini_batches), "epochs": int(runner.alg.num_learning_epochs),
+        "update": update_setup(runner.alg), "iteration_s": mean(plain),
         "agent_steps_per_s": per_iter / mean(plain), "timed_iteration_s": timed_wall,
         "ms_per_iteration": {k: 1e3 * v for k, v in parts_s.items()},
         "share": {k: v / timed_wall for k, v in parts_s.items()},
@@ -276,6 +232,15 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
     if callable(close):
         close()
     return result
+
+
+def update_setup(alg) -> dict:
+    """What the PPO update ran with (the speed options as the built objects have them)."""
+    opt = alg.optimizer
+    return {"optimizer": type(opt).__name__, "fused": bool(opt.defaults.get("fused")),
+            "bf16": bool(alg.use_mixed_precision), "compiled": type(alg.actor).__name__ == "OptimizedModule",
+            "pool_first": any(getattr(m, "pool_first", False) for m in alg._raw_actor.modules()),
+            "shared_pointnet": getattr(alg._raw_critic, "encoders", 0) is getattr(alg._raw_actor, "encoders", 1)}
 
 
 def check_pi_h_graph(artifact: str, num_envs: int, num_objects: int, device: str) -> dict:
@@ -311,7 +276,8 @@ def fmt_rate(x: float) -> str:
 
 def print_variant(r: dict) -> None:
     print(f"\n== {r['variant']}  ({' '.join(r['overrides']) or 'config as is'})  build {r['build_s']:.0f} s, "
-          f"{r['num_mini_batches']} minibatches, Π_h graphed: {r['pi_h_graphed']}")
+          f"{r['epochs']} epochs x {r['num_mini_batches']} minibatches, Π_h graphed: {r['pi_h_graphed']}, "
+          f"update: {', '.join(k for k, v in r['update'].items() if v is True) or 'plain'}")
     print(f"   end to end (no timers): {r['iteration_s']:.3f} s/iteration = {fmt_rate(r['agent_steps_per_s'])} "
           f"agent steps/s; with timers {r['timed_iteration_s']:.3f} s")
     print(f"   {'part':<28}{'ms/iter':>10}{'ms/step':>10}{'share':>8}")
@@ -349,7 +315,8 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--variants", default=",".join(LADDER))
     p.add_argument("--sync-debug", action=argparse.BooleanOptionalAction, default=True,
                    help="(CUDA) list the host syncs of one rollout's step loop")
-    p.add_argument("--out", type=Path, help="write the results as JSON here")
+    p.add_argument("--out", type=Path, help="write the results as JSON here (after every variant)")
+    p.add_argument("--budget-s", type=float, help="start no variant after this many seconds (they are skipped)")
     p.add_argument("--verbose", action="store_true", help="show rsl-rl's console log (else <tmp>/<variant>/console.log)")
     p.add_argument("overrides", nargs="*", help="Hydra overrides of the run config (e.g. scale=gpu task=cabinet)")
     args = p.parse_args(argv)
@@ -370,7 +337,11 @@ def main(argv=None) -> list[dict]:
               f"(+{args.warmup} warm-up) per mode; shares of the timed iteration")
     print(header, flush=True)
     info = {"header": header, "argv": sys.argv if argv is None else argv, "results": []}
+    started = time.perf_counter()
     for v in variants:
+        if args.budget_s is not None and time.perf_counter() - started > args.budget_s:
+            info["results"].append({"variant": v, "error": f"skipped: --budget-s {args.budget_s:g} reached"})
+            continue
         try:
             r = run_variant(v, base, args, work / v, graph_check=not any("graph_check" in x for x in info["results"]))
             print_variant(r)
@@ -381,13 +352,18 @@ def main(argv=None) -> list[dict]:
         gc.collect()
         if args.device.startswith("cuda"):
             torch.cuda.empty_cache()
+        write_json(args.out, info)   # a run cut off by a timeout keeps the variants it finished
     print_summary(info["results"], header)
     if args.out:
-        tmp = args.out.with_name(f".{args.out.name}.tmp")
-        tmp.write_text(json.dumps(info, indent=1, default=str))
-        tmp.replace(args.out)
         print(f"wrote {args.out}")
     return info["results"]
+
+
+def write_json(out: Path | None, info: dict) -> None:
+    if out is not None:
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(json.dumps(info, indent=1, default=str))
+        tmp.replace(out)
 
 
 if __name__ == "__main__":

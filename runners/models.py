@@ -21,9 +21,9 @@ applied after the max-pool instead of before — for a non-decreasing activation
 in floating point too (rounding is monotone), so the forward is the same while the activation and its
 backward run on [N, O, F] instead of [N, O, P, F]; the gradients differ only where points tie after the
 activation but not before it (an ELU saturated at -1, where its slope is < 1e-7). ``share_pointnet``
-(:meth:`PointNetMLPModel.share_encoders`): the critic uses the actor's encoders, and a critic call on
-the cloud tensor the actor has just encoded (same object, version, weights and grad mode) reuses that
-encoding: one PointNet pass per minibatch instead of two — a different model (the critic's value loss
+(:meth:`PointNetMLPModel.share_encoders`): the critic uses the actor's encoders, and the critic's call
+right after the actor's on the same cloud tensor (unchanged, same weights and grad mode: PPO's ``act``
+and update) reuses the actor's encoding: one PointNet pass per minibatch instead of two — a different model (the critic's value loss
 trains the actor's encoder), so an explicit option, like rsl-rl's ``share_cnn_encoders``.
 """
 
@@ -107,7 +107,8 @@ class PointNetMLPModel(MLPModel):
                          distribution_cfg)
         self.encoders = nn.ModuleDict({g: PointNetEncoder(self.num_points, pointnet_dims, activation, pool_first)
                                        for g in self.obs_groups_cloud})
-        self._encoded: dict | None = None   # share_encoders(): the last encoding, shared with the other model
+        self._encoded: dict | None = None   # share_encoders(): the actor's last encoding, read by the critic
+        self._reads_encoding = False
         # Value normalisation (critic): the MLP learns returns in units of their running std
         # (rl_games' normalize_value, as the released code trains); forward() hands PPO values in
         # reward units unless ``output_normalized`` is set — by runners.ppo for its update only.
@@ -149,28 +150,31 @@ class PointNetMLPModel(MLPModel):
         clouds = [self._encode(g, obs[g]) for g in self.obs_groups_cloud]
         return torch.cat([latent_1d, *clouds], dim=-1)
 
-    def share_encoders(self, other: "PointNetMLPModel") -> None:
-        """Use ``other``'s encoders (and its last encoding, see the module docstring) from now on."""
-        if not isinstance(other, PointNetMLPModel):
-            raise ValueError(f"share_pointnet needs two PointNetMLPModels, got {type(other).__name__}")
+    def share_encoders(self, actor: "PointNetMLPModel") -> None:
+        """Use the ``actor``'s encoders, and its last encoding (see the module docstring) from now on."""
+        if not isinstance(actor, PointNetMLPModel):
+            raise ValueError(f"share_pointnet needs two PointNetMLPModels, got {type(actor).__name__}")
         mine = {g: d for g, d in zip(self.obs_groups_cloud, self.cloud_dims)}
-        theirs = {g: d for g, d in zip(other.obs_groups_cloud, other.cloud_dims)}
-        if mine != theirs or repr(self.encoders) != repr(other.encoders):
+        theirs = {g: d for g, d in zip(actor.obs_groups_cloud, actor.cloud_dims)}
+        if mine != theirs or repr(self.encoders) != repr(actor.encoders):
             raise ValueError(f"share_pointnet needs the same cloud groups and PointNet in actor and critic "
-                             f"(got {mine} and {theirs})")
-        self.encoders = other.encoders
-        self._encoded = other._encoded = other._encoded if other._encoded is not None else {}
+                             f"(got {theirs} and {mine})")
+        self.encoders = actor.encoders
+        self._encoded = actor._encoded = {}
+        self._reads_encoding, actor._reads_encoding = True, False
 
     def _encode(self, group: str, cloud: torch.Tensor) -> torch.Tensor:
         if self._encoded is None:
             return self.encoders[group](cloud)
         enc = self.encoders[group]
-        # a hit needs the same tensor unchanged, the same weights (optimizer steps bump _version) and grad mode
-        key = (cloud._version, tuple(p._version for p in enc.parameters()), torch.is_grad_enabled(),
-               torch.is_inference_mode_enabled(), torch.is_autocast_enabled(cloud.device.type))
-        hit = self._encoded.get(group)
-        if hit is not None and hit[0] is cloud and hit[1] == key:
-            return hit[2]
+        # a hit: the tensor the actor encoded, unchanged (inference tensors have no version counter, but
+        # nothing writes between PPO's actor and critic calls), the same weights (an optimiser step bumps
+        # their versions), grad and autocast mode; read once, so the entry never outlives that pair of calls
+        key = (None if cloud.is_inference() else cloud._version, tuple(p._version for p in enc.parameters()),
+               torch.is_grad_enabled(), torch.is_inference_mode_enabled(), torch.is_autocast_enabled(cloud.device.type))
+        if self._reads_encoding:
+            hit = self._encoded.pop(group, None)
+            return hit[2] if hit is not None and hit[0] is cloud and hit[1] == key else enc(cloud)
         out = enc(cloud)
         self._encoded[group] = (cloud, key, out)
         return out

@@ -8,8 +8,10 @@ from itertools import chain
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from runners.distributed import RankInfo
+from runners.models import PointNetMLPModel
 from runners.runner import TrackrlRunner, train_cfg_from
 from runners.speed import apply_speed
 from runners.train import build_stage3, train
@@ -129,8 +131,47 @@ def test_shared_pointnet_encodes_once_and_equals_encoding_twice(stage3, eager, t
     params = list(alg.optimizer.param_groups[0]["params"])
     assert len({id(p) for p in params}) == len(params)   # each shared parameter stepped once
     assert set(shared[1]) == set(eager[1]) and shared[0] != eager[0]   # a different model
+    with torch.inference_mode():   # the rollout's calls (inference tensors) take the shared path too
+        alg.act(stage3[2]["observations"][0])
     twice = update_with(stage3, tmp_path, speed={"share_pointnet": True}, unshare=True)
     assert_close(twice, shared, 1e-5, "share_pointnet")
+
+
+def test_the_critic_reuses_only_the_actors_encoding_of_the_same_unchanged_cloud():
+    groups = {"actor": ["policy", "cloud"], "critic": ["policy", "cloud", "critic"]}
+    obs = TensorDict({"policy": torch.randn(6, 5), "cloud": torch.randn(6, 2 * 10 * 3), "critic": torch.randn(6, 3)},
+                     batch_size=[6])
+    actor = PointNetMLPModel(obs, groups, "actor", 2, hidden_dims=[8], num_points=10, pointnet_dims=[8])
+    critic = PointNetMLPModel(obs, groups, "critic", 1, hidden_dims=[8], num_points=10, pointnet_dims=[8])
+    critic.share_encoders(actor)
+    calls = []
+    actor.encoders["cloud"].register_forward_hook(lambda *a: calls.append(1))
+
+    def fresh(o):   # the critic with the shared encoder evaluated anew
+        cache, critic._encoded = critic._encoded, None
+        try:
+            return critic(o)
+        finally:
+            critic._encoded = cache
+
+    with torch.inference_mode():   # the rollout: PPO.act
+        actor(obs)
+        v = critic(obs)
+        assert len(calls) == 1 and torch.equal(v, fresh(obs))
+        critic(obs)                # read once: compute_returns' own call encodes
+        assert len(calls) == 3
+    obs = obs.clone()
+    actor(obs)
+    obs["cloud"].add_(0.5)         # changed in place after the actor's call
+    assert torch.equal(critic(obs), fresh(obs)) and len(calls) == 6   # + the fresh one
+    actor(obs)
+    with torch.no_grad():          # an optimiser step in between
+        next(actor.encoders.parameters()).add_(0.1)
+    assert torch.equal(critic(obs), fresh(obs)) and len(calls) == 9
+    actor(obs)
+    with torch.no_grad():          # another grad mode than the actor's
+        critic(obs)
+    assert len(calls) == 11
 
 
 def test_speed_options_are_refused_with_one_line(tmp_path, monkeypatch):

@@ -1,0 +1,77 @@
+"""The variants of ``benchmarks/e2e_speed.py``: a variant is options joined by ``+``, each option a
+few Hydra overrides of the run config (``default`` = the config as it is).
+
+Step loop: ``baseline`` host syncs every control step (``speed.per_step_checks``: the behaviour before
+issue 13), ``graph`` Π_h's step as a CUDA graph, ``prefetch`` Π_h on a side stream overlapping the
+physics, ``fp32pi`` Π_h in float32.
+PPO update (issue 23, ``conf/speed``): ``fused`` fused Adam, ``compile`` / ``compilemax`` torch.compile
+of actor and critic (mode default / max-autotune-no-cudagraphs, static shapes), ``poolfirst`` the
+PointNet's last activation after its max-pool, ``sharepn`` one PointNet for actor and critic (a
+different model: a speed bound, not a drop-in), ``bf16`` / ``fp32`` rsl-rl's mixed-precision update on
+/ off (``scale=gpu`` turns it on).
+Sample reuse: ``mb<K>k`` PPO minibatch of K*1024 samples (released code 32768 = ``mb32k``; ``mb160k``
+= 163,840 = one minibatch at 16k worlds x 10 steps), ``e<N>`` N learning epochs (5 × 32k, 4 × 64k and
+2 × 163k are ``e5+mb32k``, ``e4+mb64k``, ``e2+mb160k``).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from trackrl.stage import CONF_DIR, compose, to_dict
+
+OPTIONS = {
+    "default": [],
+    "baseline": ["speed.per_step_checks=true"],
+    "graph": ["speed.pi_h_graph=true"],
+    "prefetch": ["speed.pi_h_prefetch=true"],
+    "fp32pi": ["reward.terms.track.params.dtype=float32"],
+    "bf16": ["++agent.algorithm.use_mixed_precision=true"],
+    "fp32": ["++agent.algorithm.use_mixed_precision=false"],
+    "fused": ["speed.fused_adam=true"],
+    "compile": ["speed.compile=default"],
+    "compilemax": ["speed.compile=max-autotune-no-cudagraphs"],
+    "poolfirst": ["speed.pool_first=true"],
+    "sharepn": ["speed.share_pointnet=true"],
+}
+LADDER = ["baseline", "default", "graph", "graph+prefetch", "graph+prefetch+mb32k",
+          "graph+prefetch+mb32k+bf16", "graph+prefetch+mb32k+bf16+fused+poolfirst+compile"]
+
+
+def variant_overrides(variant: str) -> list[str]:
+    out = []
+    for opt in variant.split("+"):
+        mb, ep = re.fullmatch(r"mb(\d+)k", opt), re.fullmatch(r"e(\d+)", opt)
+        if mb and int(mb.group(1)) > 0:
+            out.append(f"agent.minibatch_size={int(mb.group(1)) * 1024}")
+        elif ep and int(ep.group(1)) > 0:
+            out.append(f"agent.algorithm.num_learning_epochs={int(ep.group(1))}")
+        elif opt in OPTIONS:
+            out += OPTIONS[opt]
+        else:
+            raise SystemExit(f"--variants: unknown option {opt!r} in {variant!r}; known: "
+                             f"{', '.join(OPTIONS)}, mb<K>k, e<N>")
+    return out
+
+
+def predictor_overrides(spec: str, workdir: Path) -> tuple[list[str], str]:
+    """Hydra overrides that give the tracking term the predictor ``spec``; and its description."""
+    presets = sorted(f.stem for f in (CONF_DIR / "predictor").glob("*.yaml"))
+    preset = spec[len("random-"):] if spec.startswith("random-") else spec
+    if not Path(spec).is_file() and preset not in presets:
+        raise SystemExit(f"--predictor {spec}: neither a predictor.mcap file nor a preset "
+                         f"({', '.join(presets)}, or random-<preset>)")
+    if spec.startswith("random-"):
+        from trackrl.artifacts import ArtifactWriter
+        from trackrl.predictor import SCHEMA_VERSION, STAGE, build_model
+
+        model = build_model(to_dict(compose("run", [f"predictor={preset}"]))["predictor"]["model"])
+        path = workdir / f"{spec}.mcap"
+        with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION, config={"random": preset}) as w:
+            w.attach_torch("model.pt", {"model_config": model.cfg.to_dict(), "state_dict": model.state_dict()})
+        n = sum(p.numel() for p in model.parameters())
+        return [f"reward.terms.track.params.artifact={path}"], f"{preset} preset, random weights ({n / 1e6:.2f} M)"
+    if Path(spec).is_file():
+        return [f"reward.terms.track.params.artifact={Path(spec).resolve()}"], spec
+    return [f"predictor={spec}"], f"{spec} preset (stage-2 cache)"
