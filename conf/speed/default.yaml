@@ -1,5 +1,6 @@
 # Stage-3 speed options (runners/train.py applies them; benchmarks/e2e_speed.py measures each one
-# against the others on one card, see benchmarks/RESULTS.md). None changes what is learned.
+# against the others on one card, see benchmarks/RESULTS.md). None changes what is learned, except
+# share_pointnet (a different critic, marked below).
 per_step_checks: false   # true: the NaN checks (actions, observations, rewards), the env-step timer, the
                          # episode bookkeeping and Π_h's label check synchronise host and GPU every control
                          # step (the behaviour before issue 13); false: flags stay on the GPU, read once per rollout
