@@ -73,8 +73,9 @@ class CappedLrPPO(PPO):
         with warnings.catch_warnings():   # shared parameters appear twice in rsl-rl's chain; rebuilt below
             warnings.filterwarnings("ignore", message=".*duplicate parameters.*")
             super().__init__(*args, **kwargs)
+        self.fused_optimizer = bool(fused_optimizer)
         if share_pointnet or fused_optimizer:
-            self.optimizer = self._rebuilt_optimizer(bool(fused_optimizer))
+            self.optimizer = self._rebuilt_optimizer(self.fused_optimizer)
         for group in self.optimizer.param_groups:  # the optimiser was built with the uncapped value
             group["lr"] = self.learning_rate
         self.bounds_loss_coef = float(bounds_loss_coef)
@@ -151,6 +152,17 @@ class CappedLrPPO(PPO):
         except (RuntimeError, ValueError) as e:   # e.g. a device without a fused kernel
             raise ConfigError(f"speed.fused_adam: torch refused a fused {cls.__name__} on {self.device} "
                               f"({str(e).splitlines()[0]})") from None
+
+    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        out = super().load(loaded_dict, load_cfg, strict)
+        # torch's load_state_dict takes every group key from the checkpoint, "fused" and "foreach"
+        # included: this run's choice, not the checkpoint writer's, picks the implementation
+        for group in self.optimizer.param_groups:
+            if "fused" in group:
+                group["fused"] = True if self.fused_optimizer else None
+                if self.fused_optimizer:
+                    group["foreach"] = None
+        return out
 
     def compile(self, mode: str | None = None) -> None:
         if mode is None:

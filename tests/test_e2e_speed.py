@@ -1,5 +1,6 @@
 """benchmarks/e2e_speed.py on CPU at a tiny size: the breakdown adds up, and the speed options do not
-change what PPO learns (same seed: the same losses and returns as the per-step-sync baseline)."""
+change what PPO learns (same seed: the same losses and returns as the per-step-sync baseline; the
+pool-first PointNet is the same update bit for bit)."""
 
 from __future__ import annotations
 
@@ -32,11 +33,11 @@ def test_breakdown_shares_add_up_and_speed_options_keep_the_losses(e2e_speed, hu
                                      ["progress=false", "device=cpu"]))
     out = tmp_path / "e2e.json"
     results = e2e_speed.main(["--device", "cpu", "--num-envs", "8", "--iterations", "1", "--warmup", "0",
-                              "--predictor", str(art.path), "--variants", "baseline,graph+prefetch",
+                              "--predictor", str(art.path), "--variants", "baseline,graph+prefetch+poolfirst",
                               "--out", str(out), *human_motion_overrides, "episode_length=5",
                               "agent.num_steps_per_env=4", "agent.algorithm.num_learning_epochs=1",
                               "agent.actor.hidden_dims=[32,32]", "agent.critic.hidden_dims=[32,32]"])
-    assert [r["variant"] for r in results] == ["baseline", "graph+prefetch"]
+    assert [r["variant"] for r in results] == ["baseline", "graph+prefetch+poolfirst"]
     for r in results:
         assert "error" not in r, r.get("error")
         assert set(r["share"]) == set(e2e_speed.PARTS)
@@ -44,6 +45,7 @@ def test_breakdown_shares_add_up_and_speed_options_keep_the_losses(e2e_speed, hu
         assert all(v > 0 for v in r["ms_per_iteration"].values()), r["ms_per_iteration"]
         assert r["agent_steps_per_s"] > 0 and r["num_envs"] == 8 and not r["pi_h_graphed"]  # CPU: eager
     base, fast = results
+    assert fast["update"]["pool_first"] and not base["update"]["pool_first"]   # the variant reached the model
     assert len(base["losses"]) == 2 and base["losses"] == fast["losses"]
     assert base["mean_returns"] == fast["mean_returns"] and base["mean_returns"][-1] is not None
     assert json.loads(out.read_text())["results"][1]["share"] == fast["share"]

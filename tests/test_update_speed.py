@@ -107,6 +107,16 @@ def test_fused_adam_is_the_same_update_up_to_rounding(stage3, eager, tmp_path):
     assert_close(eager, fast, 1e-5, "fused_adam")
 
 
+def test_a_resumed_run_keeps_its_own_fused_choice(stage3, tmp_path):
+    plain, fused = update_with(stage3, tmp_path)[2], update_with(stage3, tmp_path, speed={"fused_adam": True})[2]
+    saved_plain, saved_fused = plain.save(), fused.save()
+    fused.load(saved_plain, None, strict=True)
+    plain.load(saved_fused, None, strict=True)
+    assert all(g["fused"] is True for g in fused.optimizer.param_groups)
+    assert not any(g["fused"] for g in plain.optimizer.param_groups)
+    assert fused.optimizer.state_dict()["state"].keys() == saved_plain["optimizer_state_dict"]["state"].keys()
+
+
 def test_compiled_models_give_the_eager_update(stage3, eager, tmp_path, monkeypatch):
     # inductor's CPU codegen takes minutes here; aot_eager traces the same graphs (dynamo + AOTAutograd
     # through TensorDict, the distribution, the value normaliser) without generating kernels
