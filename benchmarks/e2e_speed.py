@@ -9,7 +9,8 @@ Each variant builds the pieces of ``runners.train`` (``build_stage3``: TrackEnv 
 term, InstrumentedEnv, rsl-rl runner) and runs ``runner.learn``: ``--warmup`` iterations (kernel
 compiles, graph capture, torch.compile), then ``--iterations`` without timers (the end-to-end agent
 steps/s), then ``--iterations`` with timers (the breakdown), then with ``--sync-debug`` (CUDA) one
-rollout under ``torch.cuda.set_sync_debug_mode`` that lists every host sync of the step loop.
+rollout under ``torch.cuda.set_sync_debug_mode`` that lists every host sync of the step loop, then
+for the variants named by ``--profile`` one iteration under torch.profiler (``e2e_profile.py``).
 
 Parts of an iteration (timers synchronise the device at every boundary; exclusive times):
 ``physics`` the captured mujoco-warp steps; ``env`` the rest of env.step and its wrapper
@@ -55,6 +56,7 @@ from runners.train import build_stage3  # noqa: E402
 from trackrl.devices import resolve_device  # noqa: E402
 from trackrl.stage import compose, setup_torch, to_dict  # noqa: E402
 
+from benchmarks.e2e_profile import SCOPE, IterationProfile, print_profile  # noqa: E402
 from benchmarks.e2e_variants import LADDER, OPTIONS, predictor_overrides, variant_overrides  # noqa: E402,F401
 
 PARTS = {"physics": "physics", "env": "env (obs, rewards, resets)", "pi_h": "Π_h decode",
@@ -69,6 +71,7 @@ class Timers:
 
     def __init__(self, device: str) -> None:
         self.on = False
+        self.scopes = False   # (--profile) name the parts for the profiler instead of timing them
         self._cuda = device.startswith("cuda")
         self.total: dict[str, float] = defaultdict(float)
         self._inner: dict[str, float] = defaultdict(float)
@@ -83,6 +86,9 @@ class Timers:
 
         def timed(*args, **kwargs):
             key = name(*args) if callable(name) else name
+            if key is not None and self.scopes:
+                with torch.profiler.record_function(SCOPE + key):
+                    return fn(*args, **kwargs)
             if not self.on or key is None:
                 return fn(*args, **kwargs)
             self.sync()
@@ -149,13 +155,16 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
     timers = Timers(device)
     instrument(b, timers)
     w, n = args.warmup, args.iterations
-    total = w + 2 * n + (1 if args.sync_debug and device.startswith("cuda") else 0)
+    n_debug = 1 if args.sync_debug and device.startswith("cuda") else 0
+    total = w + 2 * n + n_debug + (1 if name in args.profile.split(",") else 0)
     plain, timed, debug = [], [], []
-    state = {"it": 0, "t": 0.0, "records": None, "catch": None}
+    state = {"it": 0, "t": 0.0, "records": None, "catch": None, "profile": {}}
+    prof = IterationProfile(device)
     learn_returns = runner.alg.compute_returns
 
     def mode(it: int) -> str:
-        return "warmup" if it < w else "plain" if it < w + n else "timed" if it < w + 2 * n else "debug"
+        return ("warmup" if it < w else "plain" if it < w + n else "timed" if it < w + 2 * n
+                else "debug" if it < w + 2 * n + n_debug else "profile")
 
     def begin(it: int) -> None:   # the device is synchronised here (end of the previous iteration)
         timers.on = mode(it) == "timed"
@@ -165,6 +174,9 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
             state["records"] = state["catch"].__enter__()
             warnings.simplefilter("always")
             torch.cuda.set_sync_debug_mode("warn")
+        timers.scopes = mode(it) == "profile"
+        if timers.scopes:
+            prof.start()
         state["t"] = time.perf_counter()
 
     def end_debug() -> None:
@@ -189,6 +201,8 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
             plain.append(wall)
         elif m == "timed":
             timed.append({"wall": wall, **timers.exclusive()})
+        elif m == "profile":
+            state["profile"] = prof.stop()
         state["it"] += 1
         if state["it"] < total:
             begin(state["it"])
@@ -200,6 +214,7 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
             runner.learn(total, init_at_random_ep_len=bool(b.agent.get("init_at_random_ep_len", False)))
     finally:
         end_debug()
+        prof.stop()
         if quiet:
             quiet.close()
     per_iter = steps * b.env.num_envs
@@ -223,7 +238,7 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
         "env_steps_per_s": [r.get("env_steps_per_s") for r in curves[w:w + n]],
         "losses": [r["loss"] for r in curves], "mean_returns": [r.get("mean_return") for r in curves],
         "pi_h_graphed": bool(b.tracking is not None and b.tracking.inc.graphed),
-        "sync_sites": debug,
+        "sync_sites": debug, "profile": state["profile"],
     }
     if graph_check and b.tracking is not None and b.tracking.inc.cuda_graph:
         result["graph_check"] = check_pi_h_graph(str(b.predictor.path), b.env.num_envs,
@@ -289,6 +304,7 @@ def print_variant(r: dict) -> None:
         print(f"   Π_h CUDA graph vs eager decoder ({dt}): max |diff| {v['max_abs_diff_m']:.3g} m (graphed: {v['graphed']})")
     for s in r["sync_sites"]:
         print(f"   host sync per control step: {s['per_step']:.2f} at {s['site']}")
+    print_profile(r["profile"])
 
 
 def print_summary(results: list[dict], header: str) -> None:
@@ -316,6 +332,8 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--sync-debug", action=argparse.BooleanOptionalAction, default=True,
                    help="(CUDA) list the host syncs of one rollout's step loop")
     p.add_argument("--out", type=Path, help="write the results as JSON here (after every variant)")
+    p.add_argument("--profile", default="", help="variants (comma-separated) that run one more iteration "
+                   "under torch.profiler: each part's top ops by device time")
     p.add_argument("--budget-s", type=float, help="start no variant after this many seconds (they are skipped)")
     p.add_argument("--verbose", action="store_true", help="show rsl-rl's console log (else <tmp>/<variant>/console.log)")
     p.add_argument("overrides", nargs="*", help="Hydra overrides of the run config (e.g. scale=gpu task=cabinet)")
@@ -325,6 +343,8 @@ def main(argv=None) -> list[dict]:
     variants = [v for v in args.variants.split(",") if v]
     for v in variants:
         variant_overrides(v)   # unknown options fail here, before any build
+    if set(filter(None, args.profile.split(","))) - set(variants):
+        raise SystemExit(f"--profile {args.profile}: name variants of --variants ({args.variants})")
     work = Path(tempfile.mkdtemp(prefix="e2e_speed_"))
     pred, pred_text = predictor_overrides(args.predictor, work)
     base = [*args.overrides, *pred, f"num_envs={args.num_envs}", f"device={args.device}",
