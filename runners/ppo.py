@@ -34,7 +34,8 @@ critic uses the actor's PointNet (:meth:`runners.models.PointNetMLPModel.share_e
 model); the optimiser then holds each shared parameter once. :meth:`compile` is rsl-rl's
 ``torch.compile`` of actor and critic with static shapes (the rollout's and the minibatch's batch sizes
 are fixed: one specialised graph each instead of a dynamic-shape graph), after a one-line check that
-``torch.compile`` works on this device at all. The extra losses' values are kept on the device until
+``torch.compile`` works on this device at all; with the bf16 update it needs ``pool_first`` (see
+:meth:`compile`). The extra losses' values are kept on the device until
 the end of the update (no host sync per minibatch of ours; rsl-rl's own ``.item()`` calls remain).
 
 Configure with ``algorithm.class_name: runners.ppo:CappedLrPPO`` (conf/agent/ppo.yaml).
@@ -50,6 +51,7 @@ from typing import Callable
 import torch
 from rsl_rl.algorithms import PPO
 
+from runners.models import PointNetEncoder
 from trackrl.errors import ConfigError
 
 ACTION_SOFT_BOUND = 1.1   # rl_games' soft bound of the bounds loss (actions are clipped to [-1, 1])
@@ -170,6 +172,14 @@ class CappedLrPPO(PPO):
         if mode in ("reduce-overhead", "max-autotune"):   # rsl-rl's reason: replay overwrites the outputs
             raise ConfigError(f"speed.compile={mode}: CUDA-graph modes are incompatible with PPO's actor/critic "
                               f"calls; use default, max-autotune-no-cudagraphs or null")
+        # inductor (torch 2.13, CPU) back-propagates the PointNet's activation-then-max-pool under bf16 or
+        # fp16 autocast to NaN gradients (eager and aot_eager: finite); with the pool first the compiled
+        # gradients match eager's. pool_first is the same forward, so it is required, not substituted.
+        plain_pool = [m for m in chain(self._raw_actor.modules(), self._raw_critic.modules())
+                      if isinstance(m, PointNetEncoder) and not m.pool_first]
+        if self.use_mixed_precision and plain_pool:
+            raise ConfigError(f"speed.compile={mode} with agent.algorithm.use_mixed_precision=true needs "
+                              f"speed.pool_first=true (inductor gives NaN PointNet gradients in bf16 otherwise)")
         check_compile(mode, str(self.device))
         self.actor = torch.compile(self._raw_actor, mode=mode, dynamic=False)
         self.critic = torch.compile(self._raw_critic, mode=mode, dynamic=False)

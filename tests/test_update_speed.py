@@ -190,6 +190,11 @@ def test_speed_options_are_refused_with_one_line(tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match=r"speed.compile.*one of default, max-autotune-no-cudagraphs"):
         train(compose("run", base + ["speed.compile=reduce-overhead"]), run_dir=tmp_path / "a")
 
+    with pytest.raises(ConfigError, match=r"^speed.compile=default with agent.algorithm.use_mixed_precision=true "
+                                          r"needs speed.pool_first=true \(inductor gives NaN"):
+        train(compose("run", base + ["speed.compile=default", "++agent.algorithm.use_mixed_precision=true"]),
+              run_dir=tmp_path / "bf16")
+
     def no_compiler(*a, **k):
         raise RuntimeError("InductorError: no working C++ compiler found\ndetails")
 

@@ -10,7 +10,8 @@ pi_h_prefetch: false     # start Π_h's prediction on a side CUDA stream before 
 fused_adam: false        # the optimiser with fused=True: one kernel per step for all parameters (CUDA; CPU on
                          # recent torch); the same update up to float rounding
 compile: null            # torch.compile mode of actor and critic (default | max-autotune-no-cudagraphs), static
-                         # shapes; refused with one line where torch.compile cannot build kernels
+                         # shapes; refused with one line where torch.compile cannot build kernels, and with
+                         # the bf16 update (scale=gpu) unless pool_first (inductor: NaN PointNet gradients)
 pool_first: false        # PointNet: the last point layer's activation after the max-pool (non-decreasing
                          # activations: the same forward, on O*F values instead of O*P*F)
 share_pointnet: false    # the critic uses the actor's PointNet, one pass per minibatch: a DIFFERENT model (the
