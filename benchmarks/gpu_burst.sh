@@ -12,6 +12,7 @@
 #                     (resume=true: the newest model_<it>.pt, its curves and RNG state)
 #
 #   LONG_ARGS="k=v ..."   overrides for every long run (e.g. the exploration settings under test)
+#   EXTRA="NAME=REWARD k=v ...|..."  more long runs beside them (e.g. the reset curriculum)
 #   WORLDS=16384  ENV_SIZES=1024,4096,16384  TASK_MINUTES=MINUTES/2  SKIP_SPEED=1
 #
 # RESULTS_DIR gets progress.log (a line per phase with its time), a log per phase, gpu.txt and
@@ -64,5 +65,15 @@ long_run ours ours "$minutes" predictor=tiny &
 p2=$!
 long_run task task "$task_minutes" &
 p3=$!
-wait $p1 $p2 $p3
+pids=()
+if [ -n "${EXTRA:-}" ]; then
+    IFS='|' read -r -a extra <<< "$EXTRA"
+    for spec in "${extra[@]}"; do
+        name=${spec%%=*}; rest=${spec#*=}; rew=${rest%% *}; over=${rest#"$rew"}
+        # shellcheck disable=SC2086  # the overrides are meant to split on spaces
+        long_run "$name" "$rew" "$minutes" $over &
+        pids+=("$!")
+    done
+fi
+wait $p1 $p2 $p3 "${pids[@]}"
 log "done"

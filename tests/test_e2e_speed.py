@@ -1,6 +1,6 @@
 """benchmarks/e2e_speed.py on CPU at a tiny size: the breakdown adds up, and the speed options do not
 change what PPO learns (same seed: the same losses and returns as the per-step-sync baseline; the
-pool-first PointNet is the same update bit for bit)."""
+pool-first PointNet gives the same losses)."""
 
 from __future__ import annotations
 

@@ -95,10 +95,13 @@ def test_the_eager_update_is_reproducible_and_moves_the_weights(stage3, eager, t
     assert any(not torch.equal(fresh[n], p) for n, p in eager[1].items())   # the comparisons can fail
 
 
-def test_pool_first_is_the_same_update_bit_for_bit(stage3, eager, tmp_path):
+def test_pool_first_is_the_same_update(stage3, eager, tmp_path):
     fast = update_with(stage3, tmp_path, speed={"pool_first": True})
     assert fast[2]._raw_actor.encoders["cloud"].pool_first
-    assert fast[0] == eager[0] and all(torch.equal(fast[1][n], p) for n, p in eager[1].items())
+    # the forward (so every loss) is bit-identical; the backward of the activation rounds differently
+    # (torch's ELU gradient is computed from its output on one path, its input on the other)
+    assert fast[0] == eager[0]
+    assert_close(eager, fast, 1e-6, "pool_first")
 
 
 def test_fused_adam_is_the_same_update_up_to_rounding(stage3, eager, tmp_path):
