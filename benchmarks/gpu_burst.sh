@@ -25,19 +25,9 @@ minutes=${3:?usage: gpu_burst.sh RESULTS_DIR RUNS_DIR MINUTES}
 worlds=${WORLDS:-16384}
 task_minutes=${TASK_MINUTES:-$(python -c "print($minutes / 2)")}
 mkdir -p "$res" "$runs"
-log() { echo "[$(date -u +%T)] $*" | tee -a "$res/progress.log"; }
-phase() {  # phase NAME CMD... : run it, its output in NAME.log, its status and time in progress.log
-    local name=$1; shift
-    log "start $name: $*"
-    local t0=$SECONDS
-    "$@" > "$res/$name.log" 2>&1
-    local rc=$?
-    log "end $name: rc=$rc, $((SECONDS - t0)) s"
-    return $rc
-}
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader > "$res/gpu.txt" 2>&1
-log "gpu: $(cat "$res/gpu.txt")"
-phase stage1 python -m data_pipeline || { log "stage 1 failed: stop"; exit 1; }
+# shellcheck source=benchmarks/burst_lib.sh
+source "$(dirname "$0")/burst_lib.sh"
+start_burst
 if [ "${SKIP_SPEED:-0}" != 1 ]; then
     phase env_speed timeout 300 python benchmarks/env_speed.py --device cuda --num-envs "${ENV_SIZES:-1024,4096,16384}" \
         --tasks grasp_lift --robots allegro

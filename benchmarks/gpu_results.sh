@@ -27,19 +27,9 @@ res=${1:?usage: gpu_results.sh RESULTS_DIR [MINUTES] [NUM_ENVS]}
 minutes=${2:-8}
 worlds=${3:-16384}
 mkdir -p "$res"
-log() { echo "[$(date -u +%T)] $*" | tee -a "$res/progress.log"; }
-phase() {  # phase NAME CMD... : run, log its output and exit status
-    local name=$1; shift
-    log "start $name: $*"
-    local t0=$SECONDS
-    "$@" > "$res/$name.log" 2>&1
-    local rc=$?
-    log "end $name: rc=$rc, $((SECONDS - t0)) s"
-    return $rc
-}
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader > "$res/gpu.txt" 2>&1
-log "gpu: $(cat "$res/gpu.txt")"
-phase stage1 python -m data_pipeline || { log "stage 1 failed: stop"; exit 1; }
+# shellcheck source=benchmarks/burst_lib.sh
+source "$(dirname "$0")/burst_lib.sh"
+start_burst
 
 # stage-2 variants: NAME=OVERRIDES (space-separated overrides), variants separated by '|' in VARIANTS
 if [ -n "${VARIANTS:-}" ]; then
