@@ -13,7 +13,7 @@
 #
 #   LONG_ARGS="k=v ..."   overrides for every long run (e.g. the exploration settings under test)
 #   EXTRA="NAME=REWARD k=v ...|..."  more long runs beside them (e.g. the reset curriculum)
-#   WORLDS=16384  ENV_SIZES=1024,4096,16384  TASK_MINUTES=MINUTES/2  SKIP_SPEED=1
+#   WORLDS=16384  ENV_SIZES=1024,4096,16384  TASK_MINUTES=MINUTES/2  E2E_TIMEOUT=480 (s)  SKIP_SPEED=1
 #
 # RESULTS_DIR gets progress.log (a line per phase with its time), a log per phase, gpu.txt and
 # env_speed.txt / e2e_speed.json. benchmarks/pack_results.sh packs both folders for the trip back
@@ -33,7 +33,7 @@ if [ "${SKIP_SPEED:-0}" != 1 ]; then
         --tasks grasp_lift --robots allegro
     if [ -n "${E2E_ARGS:-}" ]; then
         # shellcheck disable=SC2086  # E2E_ARGS is meant to split on spaces
-        phase e2e_speed timeout 480 python benchmarks/e2e_speed.py --device cuda --num-envs "$worlds" \
+        phase e2e_speed timeout "${E2E_TIMEOUT:-480}" python benchmarks/e2e_speed.py --device cuda --num-envs "$worlds" \
             --out "$res/e2e_speed.json" $E2E_ARGS
     fi
 else
