@@ -39,6 +39,19 @@ def test_shapes_and_layers():
         PointNetMLPModel(obs, GROUPS, "actor", A, num_points=7)
 
 
+def test_zero_mean_bias_starts_the_action_means_at_zero():
+    obs = _obs()
+    torch.manual_seed(0)
+    drawn = PointNetMLPModel(obs, GROUPS, "actor", A, distribution_cfg=GAUSS)
+    torch.manual_seed(0)
+    zeroed = PointNetMLPModel(obs, GROUPS, "actor", A, distribution_cfg=GAUSS, zero_mean_bias=True)
+    head = lambda m: [l for l in m.mlp if isinstance(l, torch.nn.Linear)][-1]
+    assert head(drawn).bias.abs().sum() > 0 and torch.count_nonzero(head(zeroed).bias) == 0
+    assert torch.equal(head(drawn).weight, head(zeroed).weight)   # only the bias differs
+    zero_in = TensorDict({k: torch.zeros_like(v) for k, v in obs.items()}, batch_size=[N])
+    assert torch.allclose(zeroed(zero_in) - drawn(zero_in), -head(drawn).bias.expand(N, A), atol=1e-5)
+
+
 def test_pointnet_is_invariant_to_point_order_only():
     torch.manual_seed(0)
     enc = PointNetEncoder(P)

@@ -1,6 +1,7 @@
-"""The reset curriculum (envs/pregrasp.py): pre-grasp starts are where the scripted grasp's descent
-ends, a scripted close-and-lift from one lifts the object, the fraction anneals with success, and
-tasks without objects refuse it."""
+"""Reset-time options. The curriculum of pre-grasp starts (envs/pregrasp.py): a start is where the
+scripted grasp's descent ends, a scripted close-and-lift from one lifts the object, the fraction
+anneals with success, and tasks without objects refuse it. Arm reset noise as a fraction of each
+joint's range."""
 
 from __future__ import annotations
 
@@ -50,3 +51,14 @@ def test_a_task_without_objects_refuses_pregrasp_starts():
     with pytest.raises(ConfigError, match="pregrasp"):
         make_env(["task=cabinet", "reward=task", "num_envs=1", "+task.pregrasp.fraction=1.0",
                   "+task.pregrasp.anneal_success=null", "+task.pregrasp.ema=0.05"])
+
+
+def test_arm_reset_noise_as_a_fraction_of_each_joints_range():
+    env = make_env(["task=grasp_lift", "reward=task", "num_envs=64", "task.randomize.arm_noise=0",
+                    "task.randomize.arm_noise_range=0.1"])
+    q = env.robot_qpos[:, : env.n_arm_joints]
+    home = env.home_qpos[env.robot_qadr[: env.n_arm_joints]]
+    assert (q >= home + env.arm_noise_low * 0.1 - 1e-5).all() and (q <= home + env.arm_noise_high * 0.1 + 1e-5).all()
+    spread = (q - home).abs().amax(0)
+    assert (spread > 0.5 * 0.1 * (env.arm_noise_high - env.arm_noise_low).abs() / 2).all()   # every joint moves
+    assert torch.allclose(env.arm_target, q[:, : env.n_arm], atol=1e-5)   # the servo targets start there too
