@@ -30,14 +30,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 import torch
-from omegaconf import OmegaConf
 
 from envs.env import PER_WORLD_FIELDS, TrackEnv, make_env
 from envs.robots import scripted
+from envs.robots.grasps import load_grasps
 from trackrl.errors import ConfigError
-from trackrl.stage import CONF_DIR, to_dict
+from trackrl.stage import to_dict
 
-GRASP_DIR = CONF_DIR / "grasp_check"
 LIFT = 0.20     # m the palm rises after closing (COM ends < the 0.35 m where grasp_lift's goal begins)
 HOLD = 2.0      # s held at the top (the issue's 2 s)
 # Phase end times (s): settle, move over, descend, close, lift, then the hold.
@@ -66,14 +65,6 @@ class GraspResult:
     @property
     def held(self) -> bool:
         return self.finite and self.hold_min >= self.lift_height
-
-
-def load_grasps(robot: str) -> dict:
-    """``conf/grasp_check/<robot>.yaml`` as {object: grasp}."""
-    path = GRASP_DIR / f"{robot}.yaml"
-    if not path.exists():
-        raise ConfigError(f"grasp check: no grasps for robot {robot!r} ({path} missing)")
-    return to_dict(OmegaConf.load(path))["grasps"]
 
 
 def corner_overrides(task_cfg: dict, corner: str) -> list[str]:

@@ -35,8 +35,8 @@ def _yaw_matrix(yaw: float) -> np.ndarray:
 
 class PregraspStarts:
     def __init__(self, env, cfg: dict):
-        from envs.grasp_check import load_grasps
         from envs.robots import scripted
+        from envs.robots.grasps import load_grasps
 
         task, robot = env.task, env.robot
         self.fraction0 = float(cfg["fraction"])
