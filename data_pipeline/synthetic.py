@@ -203,7 +203,7 @@ def _write_sequence(folder: Path, calib: dict, calib_stamp: str, subj: int, ep, 
                     left: bool, label_cameras: int) -> None:
     folder.mkdir(parents=True)
     side = "left" if left else "right"
-    F, K = len(joints), len(ep.object_ids)
+    F = len(joints)
     meta = {"serials": calib["serials"], "num_frames": F, "extrinsics": calib_stamp,
             "ycb_ids": [int(i) for i in ep.object_ids], "ycb_grasp_ind": ep.grasp_index,
             "mano_sides": [side], "mano_calib": [f"{calib_stamp}_subject-{subj + 1:02d}_{side}"]}

@@ -34,7 +34,6 @@ import warnings
 
 import mujoco
 import mujoco_warp as mjw
-import numpy as np
 import torch
 import warp as wp
 from rsl_rl.env import VecEnv

@@ -24,7 +24,6 @@ import numpy as np
 import torch
 
 from trackrl import atomic
-from trackrl.errors import TrackrlError
 
 
 def policy_metadata(env, obs_groups: list[str]) -> dict:

@@ -109,7 +109,7 @@ def solve_ik(robot, fingertips: np.ndarray, wrist: np.ndarray, seq_start: np.nda
     names = robot.arm_joints + robot.hand_joints
     home = torch.tensor([robot.home_qpos.get(n, 0.0) for n in names], device=device)
     out = np.zeros((len(fingertips), len(names)), np.float32)
-    bounds, chunk, first = [], [], 0
+    bounds, first = [], 0
     for s in range(len(seq_start) - 1):  # group whole sequences into chunks of <= chunk_frames frames
         if seq_start[s + 1] - seq_start[first] > int(ik["chunk_frames"]) and s > first:
             bounds.append((first, s))

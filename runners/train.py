@@ -281,7 +281,7 @@ def _train(cfg: DictConfig, run_dir: Path, rank: RankInfo) -> RunResult:
         return _finished(plan.finished, run_dir, rank)
 
     b = build_stage3(c, run_dir, rank, device)
-    env, ienv, tracking, runner, agent, reward, upstream = b.env, b.ienv, b.tracking, b.runner, b.agent, b.reward, b.upstream
+    env, ienv, tracking, runner, agent, upstream = b.env, b.ienv, b.tracking, b.runner, b.agent, b.upstream
     runner.checkpoint_infos["config"] = c   # what resume=auto matches a relaunch against
     start, resumed_from = 0, None
     if plan.checkpoint:

@@ -108,7 +108,6 @@ def test_two_iteration_runs_of_the_other_presets(overrides, reward, tmp_path):
 
 
 def test_resume_continues_iterations_lr_and_normaliser(overrides, straight, tmp_path):
-    c = cfg(overrides, "agent.max_iterations=4")
     # a run "killed" after 2 of its 4 iterations = a run configured for 2, then resumed to 4
     half = train(cfg(overrides, "agent.max_iterations=2", "eval.steps=0"), run_dir=tmp_path)
     lr_at_kill = half.learning_rate

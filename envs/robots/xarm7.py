@@ -9,10 +9,14 @@ gains only fight contacts and inertia.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import mujoco
 
 from envs.robots import parts
+
+if TYPE_CHECKING:   # for the annotation only: spec is imported where it is used
+    from envs.robots.spec import RobotSpec
 
 TWO_PI = 2 * math.pi
 RX_NEG = parts.axis_angle_quat((1, 0, 0), -math.pi / 2)

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 
 import torch
-import torch.nn.functional as F
 
 from trackrl import atomic, preempt
 from trackrl.errors import ConfigError, TrackrlError
