@@ -23,7 +23,8 @@ from data_pipeline import frames, schema
 from data_pipeline.dexycb import DexYCBReader, SequenceError, find_sequences, input_fingerprint
 from data_pipeline.hand_motion import Clip, process
 from trackrl import foxglove
-from trackrl.artifacts import Artifact, ArtifactWriter, artifact_path, artifacts_dir, cache_key, cached
+from trackrl.artifacts import Artifact, ArtifactWriter
+from trackrl.cache import artifact_path, artifacts_dir, cache_key, cached
 from trackrl.errors import ArtifactError, ConfigError, DataError
 from trackrl.objects import DEXYCB_OBJECTS, surface_points
 from trackrl.config_schema import STAGE1

@@ -41,7 +41,7 @@ from data_pipeline import frames
 from data_pipeline.schema import FINGERTIP_JOINTS, MAX_OBJECTS
 from data_pipeline.synthetic_motion import centred_mesh, episode
 from trackrl import atomic
-from trackrl.artifacts import cache_key
+from trackrl.cache import cache_key
 from trackrl.errors import ConfigError
 from trackrl.objects import DEXYCB_OBJECTS
 

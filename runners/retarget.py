@@ -43,7 +43,8 @@ import mujoco
 import numpy as np
 import torch
 
-from trackrl.artifacts import Artifact, ArtifactWriter, artifacts_dir, cache_key, cached
+from trackrl.artifacts import Artifact, ArtifactWriter
+from trackrl.cache import artifacts_dir, cache_key, cached
 from trackrl.errors import ConfigError, DataError
 from trackrl.schemas import INT, NUM, STR, obj
 from trackrl.stage import to_dict

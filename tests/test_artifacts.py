@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from trackrl import foxglove
-from trackrl.artifacts import Artifact, ArtifactWriter, artifact_path, cache_key, cached
+from trackrl.artifacts import Artifact, ArtifactWriter
+from trackrl.cache import artifact_path, cache_key, cached
 from trackrl.errors import ArtifactError
 from trackrl.schemas import INT, INT_LIST, STR, obj
 

@@ -17,7 +17,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from trackrl.artifacts import Artifact, ArtifactWriter, cached
+from trackrl.artifacts import Artifact, ArtifactWriter
+from trackrl.cache import cached
 from trackrl.config_schema import STAGE1, STAGE2, STAGE3
 from trackrl.errors import ArtifactError, ConfigError, DataError, TrackrlError
 from trackrl.stage import compose

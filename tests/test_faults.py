@@ -21,7 +21,8 @@ from omegaconf import OmegaConf
 from runners import launch
 from runners.relaunch import restore_run_overrides
 from trackrl import atomic, run_lock
-from trackrl.artifacts import ArtifactWriter, cached
+from trackrl.artifacts import ArtifactWriter
+from trackrl.cache import cached
 from trackrl.errors import TrackrlError
 from trackrl.stage import compose
 

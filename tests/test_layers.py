@@ -3,7 +3,7 @@ reads an earlier stage only through that stage's contract, nothing imports an en
 import circle exists. Read from the sources with ``ast`` (every import, also those inside functions).
 
 Floors, bottom to top (docs/architecture.md):
-  0 foundations      trackrl.{errors, schemas, artifacts, checksums, objects, stage, config_schema, validation,
+  0 foundations      trackrl.{errors, schemas, artifacts, cache, checksums, objects, stage, config_schema, validation,
                      devices, foxglove*, mcap_check, preempt}
   1 stage 1          data_pipeline                     human motion -> human_motion.mcap
   2 stage 2          trackrl.predictor                 Π_h -> predictor.mcap

@@ -8,7 +8,7 @@ its module, next to the code that writes them, as ``SCHEMA`` text):
     ``schema_version``  integer; readers refuse other versions
     ``config``          the stage's resolved config (JSON object)
     ``upstream``        ``{artifact name: digest}`` (:attr:`Artifact.digest`) of the artifacts it was made from
-    ``key``             the cache key the artifact is stored under (see :func:`cache_key`)
+    ``key``             the cache key the artifact is stored under (:func:`trackrl.cache.cache_key`)
     ``git_rev``         the project's git revision (``-dirty`` if the tree had changes)
     ``created``         ISO-8601 UTC creation time
 * typed messages: JSON channels (``message_encoding=json``, ``schema_encoding=jsonschema``, each
@@ -24,9 +24,8 @@ its module, next to the code that writes them, as ``SCHEMA`` text):
 Writes are atomic: a hidden temporary file in the target folder, fsynced, renamed over the target;
 a writer killed midway leaves only the temporary file, which no reader opens (not ``*.mcap``).
 
-Caching: a stage's artifact lives at ``<artifacts_dir>/<stage>/<key>/<stage>.mcap`` where ``key``
-hashes the stage's config together with its upstream digests; :func:`cached` returns an existing
-valid artifact instead of recomputing it unless ``force`` is set. An artifact's digest is its content
+Caching (a stage's artifact under its cache key, reused while valid) is :mod:`trackrl.cache`.
+An artifact's digest is its content
 digest (:mod:`trackrl.checksums`: no times in it, so an identical rebuild keeps it), recorded with a
 checksum of the rest in a ``trackrl.content`` metadata record and verified on opening: a file
 corrupted anywhere is an :class:`ArtifactError`, so a corrupted cache entry is rebuilt.
@@ -35,7 +34,6 @@ corrupted anywhere is an :class:`ArtifactError`, so a corrupted cache entry is r
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import io
 import json
 import os
@@ -49,7 +47,7 @@ import numpy as np
 
 from trackrl import atomic, checksums
 from trackrl.checksums import CONTENT_RECORD, IDENTITY_FIELDS, ContentHash, file_digest  # noqa: F401 (re-export)
-from trackrl.errors import ArtifactError, ConfigError
+from trackrl.errors import ArtifactError
 
 _MAGIC = b"\x89MCAP0\r\n"
 _LIBRARY = "trackrl"
@@ -79,12 +77,6 @@ def git_revision() -> str:
     # before the first commit rev-parse fails (and without --verify would echo "HEAD")
     rev = head.stdout.strip() if head.returncode == 0 else ""
     return (rev or "unknown") + ("-dirty" if rev and dirty else "")
-
-
-def cache_key(*parts: Any) -> str:
-    """A short stable hash of JSON-able parts (configs, digests, schema versions)."""
-    blob = json.dumps(parts, sort_keys=True, default=str, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 class ArtifactWriter:
@@ -370,34 +362,3 @@ class Artifact:
         except Exception as e:
             raise ArtifactError(f"{self.path}: attachment {name} is not a torch file ({e})") from e
 
-
-def artifacts_dir(cfg) -> str:
-    """The stage caches' root folder of a stage config: its ``artifacts_dir`` (conf/paths/default.yaml)."""
-    found = cfg.get("artifacts_dir") if hasattr(cfg, "get") else None
-    if not found:
-        raise ConfigError("config has no artifacts_dir: compose it with the paths group "
-                          "(conf/paths/default.yaml) or give artifacts_dir=<folder>")
-    return str(found)
-
-
-def artifact_path(artifacts_dir: str | os.PathLike, stage: str, key: str) -> Path:
-    return Path(artifacts_dir).absolute() / stage / key / f"{stage}.mcap"
-
-
-def cached(stage: str, key: str, artifacts_dir: str | os.PathLike, make: Callable[[Path], Any], *,
-           schema_version: int, force: bool = False, log: Callable[[str], None] = print) -> Artifact:
-    """The artifact of ``stage`` under ``key``: reused if a valid one exists (and not ``force``),
-    otherwise produced by ``make(path)``, which must write it with :class:`ArtifactWriter`."""
-    path = artifact_path(artifacts_dir, stage, key)
-    if path.exists() and not force:
-        try:
-            art = Artifact(path, stage=stage, schema_version=schema_version)
-            log(f"[trackrl] cache hit: {stage} {key} -> {path}")
-            return art
-        except ArtifactError as e:
-            log(f"[trackrl] cached {stage} artifact unusable, recomputing: {e}")
-    atomic.prepare_folder(path.parent, f"{stage} artifact {key}", log)   # writable; dead writers' temp files gone
-    make(path)
-    art = Artifact(path, stage=stage, schema_version=schema_version)
-    log(f"[trackrl] wrote {stage} artifact {key} -> {path}")
-    return art

@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackrl.artifacts import Artifact, ArtifactWriter, cache_key
+from trackrl.artifacts import Artifact, ArtifactWriter
+from trackrl.cache import cache_key
 from trackrl.errors import ArtifactError
 from trackrl.predictor.model import ModelConfig, Predictor
 from trackrl.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj

@@ -14,7 +14,8 @@ from pathlib import Path
 import torch
 
 from data_pipeline import human_motion_artifact
-from trackrl.artifacts import Artifact, artifacts_dir, cached
+from trackrl.artifacts import Artifact
+from trackrl.cache import artifacts_dir, cached
 from trackrl.devices import resolve_device
 from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, stage_key, write_predictor
 from trackrl.predictor.data import load_motion, open_motion
