@@ -95,7 +95,9 @@ def _sigint_run(times: int):
 def _checkpoint_after_iteration_1(work: Work, p) -> tuple[bool, str]:
     folder = work.state["sigint1"]
     its = sorted(int(f.stem.split("_")[1]) for f in folder.glob("model_*.pt"))
-    ok = bool(its) and its[-1] >= 2 and not list(folder.rglob("*.tmp")) and not (folder / "run.mcap").exists()
+    # the signal goes out once iteration 1's log line is printed, so iteration 1 is learnt: its
+    # checkpoint (the stop caught at its end) or a later one (caught at the next) loses nothing
+    ok = bool(its) and its[-1] >= 1 and not list(folder.rglob("*.tmp")) and not (folder / "run.mcap").exists()
     return ok, f"checkpoints {its}, no temp file" if ok else f"checkpoints {its}: the stop lost work"
 
 
