@@ -4,7 +4,8 @@ Learning runs are longer than one GPU burst, so a run continues across bursts th
 resume, and its best policy so far is kept small enough to travel with the working tree:
 
     models/<task>-<robot>-<reward>/
-        .hydra/            the run's saved config (config.yaml, overrides.yaml, hydra.yaml)
+        .hydra/            the run's saved config (config.yaml, overrides.yaml; not hydra.yaml, which
+                           records the machine's paths)
         model_<it>.pt      actor and critic with their observation normalisers, the iteration, the
                            curves; no optimiser state (a continuation restarts Adam: TrackrlRunner.resume)
         curve.csv          one row per iteration: agent steps, success, lifted, closest fingertip, return
@@ -91,10 +92,12 @@ def keep_best(run_dir: str | os.PathLike, models_dir: str | os.PathLike = "model
     tmp = dest.with_name(f".{dest.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
+    (tmp / ".hydra").mkdir()
     if (run_dir / ".hydra").is_dir():
-        shutil.copytree(run_dir / ".hydra", tmp / ".hydra")
+        for name in ("config.yaml", "overrides.yaml"):
+            if (run_dir / ".hydra" / name).exists():
+                shutil.copyfile(run_dir / ".hydra" / name, tmp / ".hydra" / name)
     else:   # a run trained by calling runners.train.train: its config as the checkpoint holds it
-        (tmp / ".hydra").mkdir()
         OmegaConf.save(OmegaConf.create(config), tmp / ".hydra" / "config.yaml")
     slim = {k: v for k, v in saved.items() if k in ("actor_state_dict", "critic_state_dict", "iter")}
     # the curves and config, not the RNG state: a continuation draws its own noise
