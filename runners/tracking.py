@@ -42,7 +42,10 @@ The critic sees what r_track will be measured against (:meth:`TrackingReward.cri
 by the env's critic observation after the step's resets): k̂ʰ_{t+1} − kʳ_t over the rewarded slots.
 That prediction is computed then, from the kept state t, and kept as the pending prediction that
 the next call uses — one decode step per control step either way (the decoder's KV cache advances
-once per call of ``inc.step``, so the prediction is never computed twice for one step).
+once per call of ``inc.step``, so the prediction is never computed twice for one step). So inside
+the env's step loop the prediction is always pending by the time ``prefetch`` is called, and
+``prefetch`` only still starts one for an env whose observations were not built after its last
+step (it is kept for that; it no longer overlaps the physics in training).
 
 Each call also fills ``self.log`` (``extras["log"]`` keys): the r_track mean and the prediction error
 in mm (mean Euclidean distance over rewarded fingertips). With ``profile=True`` the predictor call is

@@ -6,6 +6,7 @@ per_step_checks: false   # true: the NaN checks (actions, observations, rewards)
                          # step (the behaviour before issue 13); false: flags stay on the GPU, read once per rollout
 pi_h_graph: false        # capture Π_h's incremental decode step in one CUDA graph (CUDA only; eager on CPU)
 pi_h_prefetch: false     # start Π_h's prediction on a side CUDA stream before env.step, overlapping the physics
+                         # (in training the critic's observation has already computed it: runners/tracking.py)
 # The PPO update (runners/speed.py; all off: each is measured by benchmarks/e2e_speed.py first):
 fused_adam: false        # the optimiser with fused=True: one kernel per step for all parameters (CUDA; CPU on
                          # recent torch); the same update up to float rounding
