@@ -165,7 +165,7 @@ def _remember_record(work: Work) -> None:
 
 
 def _digest(path: Path) -> str:
-    from trackrl.artifacts import Artifact
+    from trackrl.core.artifacts import Artifact
 
     return Artifact(path).digest
 

@@ -53,8 +53,8 @@ import torch  # noqa: E402
 
 from runners.distributed import RankInfo  # noqa: E402
 from runners.train import build_stage3  # noqa: E402
-from trackrl.devices import resolve_device  # noqa: E402
-from trackrl.stage import compose, setup_torch, to_dict  # noqa: E402
+from trackrl.core.devices import resolve_device  # noqa: E402
+from trackrl.core.stage import compose, setup_torch, to_dict  # noqa: E402
 
 from benchmarks.e2e_profile import SCOPE, IterationProfile, print_profile  # noqa: E402
 from benchmarks.e2e_variants import LADDER, OPTIONS, predictor_overrides, variant_overrides  # noqa: E402,F401

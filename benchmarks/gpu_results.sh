@@ -74,7 +74,7 @@ wait $pred
 python - "$res/sweep" <<'PY' >> "$res/progress.log" 2>&1
 # the guidance table of every variant; the best one (lowest mean surf_mm at H=20, model) -> chosen.txt
 import glob, json, os, re, sys
-from trackrl.artifacts import Artifact
+from trackrl.core.artifacts import Artifact
 sweep = sys.argv[1]
 rows = []
 for logf in sorted(glob.glob(os.path.join(sweep, "*.log"))):

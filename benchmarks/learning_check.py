@@ -53,7 +53,7 @@ def run_overrides(reward: str, args, out: Path) -> list[str]:
 
 def needs_predictor(reward: str, overrides: list[str]) -> bool:
     from runners.train import tracking_terms
-    from trackrl.stage import compose, to_dict
+    from trackrl.core.stage import compose, to_dict
 
     r = to_dict(compose("run", [f"reward={reward}", *overrides]))["reward"]
     return bool(tracking_terms(r))
@@ -63,7 +63,7 @@ def curves_of(run_dir: Path) -> list[dict]:
     """A run's per-iteration curves: its run.mcap's, or (a run still training, or stopped) its newest
     checkpoint's."""
     from runners.runner import newest_loadable_checkpoint
-    from trackrl.artifacts import Artifact
+    from trackrl.core.artifacts import Artifact
 
     if (run_dir / "run.mcap").exists():
         return list(Artifact(run_dir / "run.mcap").messages("/train/iteration"))

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def load(path: str) -> tuple[str, dict, dict]:
-    from trackrl.artifacts import Artifact
+    from trackrl.core.artifacts import Artifact
 
     art = Artifact(path)
     m = next(art.messages("/predictor/metrics"))

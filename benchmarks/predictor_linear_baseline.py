@@ -43,7 +43,7 @@ def main() -> None:
     from data_pipeline import human_motion_artifact
     from trackrl.predictor.data import load_motion
     from trackrl.predictor.evaluate import fit_linear_ar
-    from trackrl.stage import compose
+    from trackrl.core.stage import compose
 
     data = load_motion(human_motion_artifact(compose("predictor_train", overrides)))
 

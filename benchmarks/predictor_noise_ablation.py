@@ -29,7 +29,7 @@ def main():
         overrides = ["predictor=tiny"] + overrides
     from trackrl.predictor import predictor_artifact
     from trackrl.predictor.artifact import metrics
-    from trackrl.stage import compose
+    from trackrl.core.stage import compose
 
     rows = []
     for sigma in sigmas:

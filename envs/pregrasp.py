@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 
 def _yaw_matrix(yaw: float) -> np.ndarray:

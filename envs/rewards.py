@@ -25,7 +25,7 @@ from __future__ import annotations
 import torch
 
 from envs.terms import resolve
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 
 # ------------------------------------------------------------------ terms (plain functions)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 
 def resolve(func: str, where: str):

@@ -41,7 +41,7 @@ import torch
 import torch.nn as nn
 
 from runners.ppo import CappedLrPPO
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 
 def style_reward(d: torch.Tensor) -> torch.Tensor:
@@ -109,7 +109,7 @@ class HumanWindows:
 
 def load_human_fingertips(human_motion) -> dict:
     """``motion.npz`` of the stage-1 artifact named by ``human_motion`` (its config or an Artifact)."""
-    from trackrl.artifacts import Artifact
+    from trackrl.core.artifacts import Artifact
     from data_pipeline import human_motion_artifact, schema
 
     if isinstance(human_motion, (str, os.PathLike)):

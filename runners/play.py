@@ -2,7 +2,7 @@
 
 1. Read the run folder: its saved config (``run.mcap``'s, resolved as the run used it; else
    ``.hydra/config.yaml`` of a run still training or killed) and a checkpoint (``checkpoint=`` or the
-   newest ``model_<it>.pt``). Every bad input is one :class:`~trackrl.errors.ConfigError` before the
+   newest ``model_<it>.pt``). Every bad input is one :class:`~trackrl.core.errors.ConfigError` before the
    env is built.
 2. Build the run's env with ``num_envs`` worlds and the play's ``seed`` (the tracking term gets the
    run's predictor artifact, so Π_h's predictions are drawn too), load the actor into rsl-rl's runner.
@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from trackrl.config_schema import PLAY_COMMAND
-from trackrl.errors import ArtifactError, ConfigError
-from trackrl.schemas import BOOL, INT, INT_OR_NULL, NUM_OR_NULL, STR, STR_OR_NULL, obj
-from trackrl.stage import setup_torch, to_dict
-from trackrl.validation import check_output_folder, validate
+from trackrl.core.config_schema import PLAY_COMMAND
+from trackrl.core.errors import ArtifactError, ConfigError
+from trackrl.core.schemas import BOOL, INT, INT_OR_NULL, NUM_OR_NULL, STR, STR_OR_NULL, obj
+from trackrl.core.stage import setup_torch, to_dict
+from trackrl.core.validation import check_output_folder, validate
 
 STAGE = "play"
 SCHEMA_VERSION = 1
@@ -51,7 +51,7 @@ class PlayResult:
 
 def run_config(run_dir: Path) -> dict:
     """The run's saved config: run.mcap's metadata (resolved), else .hydra/config.yaml."""
-    from trackrl.artifacts import Artifact
+    from trackrl.core.artifacts import Artifact
 
     if (run_dir / "run.mcap").exists():
         try:
@@ -73,7 +73,7 @@ def with_task_terms(c: dict) -> dict:
     task = c.get("task") or {}
     if all(k in task for k in TASK_KEYS):
         return c
-    from trackrl.stage import compose
+    from trackrl.core.stage import compose
 
     current = to_dict(compose("env", [f"task={task.get('name')}"]))["task"]
     return {**c, "task": {**{k: current[k] for k in TASK_KEYS}, **task}}
@@ -104,7 +104,7 @@ def _predictor_from_run(run_dir: Path, reward: dict) -> None:
     """Point the tracking terms at the predictor artifact the run used: the folder's own
     ``predictor.mcap`` (a kept model, runners/best_model.py), else the one run.mcap names."""
     from runners.train import tracking_terms
-    from trackrl.artifacts import Artifact
+    from trackrl.core.artifacts import Artifact
 
     path = run_dir / "predictor.mcap"
     if not path.exists():
@@ -152,8 +152,8 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
     from runners.train import build_env, env_reward_cfg, find_tracking_term, predictor_of, tracking_args
     from trackrl.predictor import load_predictor
-    from trackrl.devices import resolve_device
-    from trackrl.artifacts import ArtifactWriter, file_digest
+    from trackrl.core.devices import resolve_device
+    from trackrl.core.artifacts import ArtifactWriter, file_digest
 
     p = validate(cfg, PLAY_COMMAND, probe=False)   # types and ranges of every key, before any work
     if not p.get("run"):

@@ -56,7 +56,7 @@ from pathlib import Path
 
 import torch
 
-from trackrl.errors import ArtifactError, ConfigError, TrackrlError
+from trackrl.core.errors import ArtifactError, ConfigError, TrackrlError
 
 NORMS = ("l2sq", "l1mean")
 TRACK_FUNC = "runners.tracking:TrackingReward"   # the term's ``func`` in conf/reward/ours.yaml
@@ -80,7 +80,7 @@ def check_predictor_fits(meta: dict, env, where: str) -> None:
     ``meta`` is the predictor's ``meta`` (:attr:`trackrl.predictor.Predictor.meta`: ``vocab``,
     ``num_points``, ``max_objects``, ...).
     """
-    from trackrl.objects import NUM_LABELS
+    from trackrl.core.objects import NUM_LABELS
 
     vocab = NUM_LABELS
     if int(meta["vocab"]) != vocab:
@@ -119,7 +119,7 @@ class TrackingReward:
             if not artifact:
                 raise ConfigError("reward track.params.artifact: no predictor given (the runner loads Π_h "
                                   "from the source/preprocess/predictor config groups and hands it over)")
-            from trackrl.artifacts import Artifact
+            from trackrl.core.artifacts import Artifact
             from trackrl.predictor import load_predictor
 
             predictor = load_predictor(Artifact(Path(artifact)) if isinstance(artifact, (str, Path))

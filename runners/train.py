@@ -10,7 +10,7 @@ Order of work:
    cap) with TensorBoard logs and ``model_<it>.pt`` checkpoints in the run folder; ``resume``
    (:mod:`runners.resume`; ``auto``: when they are this config's) loads the newest checkpoint there,
    and a run that already finished there is not trained again; learn up to ``agent.max_iterations``.
-   A stop signal (:mod:`trackrl.preempt`) ends learning after the current iteration with a checkpoint.
+   A stop signal (:mod:`trackrl.core.preempt`) ends learning after the current iteration with a checkpoint.
    Steps 1-3 are :func:`build_stage3` (the end-to-end benchmark builds the same pieces with it); the
    ``speed`` group picks the host-sync policy of the step loop, Π_h's CUDA graph / side stream and
    the PPO update's fused optimiser, torch.compile and PointNet options (:mod:`runners.speed`).
@@ -45,16 +45,16 @@ from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner, train_cfg_from
 from runners.speed import apply_speed
 from runners.tracking import TRACK_FUNC, TrackingReward
-from trackrl import atomic, preempt, run_lock
-from trackrl.artifacts import Artifact
-from trackrl.config_schema import STAGE3
-from trackrl.devices import resolve_device
-from trackrl.errors import ConfigError, TrackrlError
+from trackrl.core import atomic, preempt, run_lock
+from trackrl.core.artifacts import Artifact
+from trackrl.core.config_schema import STAGE3
+from trackrl.core.devices import resolve_device
+from trackrl.core.errors import ConfigError, TrackrlError
 from trackrl.predictor import SCHEMA_VERSION as PREDICTOR_SCHEMA_VERSION, STAGE as PREDICTOR_STAGE
 from trackrl.predictor import load_predictor, predictor_artifact
-from trackrl.objects import NUM_LABELS
-from trackrl.stage import setup_torch
-from trackrl.validation import check_writable, validate
+from trackrl.core.objects import NUM_LABELS
+from trackrl.core.stage import setup_torch
+from trackrl.core.validation import check_writable, validate
 
 
 @dataclass
@@ -124,7 +124,7 @@ def predictor_of(c: dict, reward: dict) -> Artifact | None:
 
 def check_predictor_config(c: dict) -> None:
     """Refuse, before stage 2 trains it, a Π_h config that cannot serve the task: its label vocabulary
-    must be the task's (:data:`trackrl.objects.NUM_LABELS`), its cloud size the task's ``num_points``
+    must be the task's (:data:`trackrl.core.objects.NUM_LABELS`), its cloud size the task's ``num_points``
     and its object slots at least the task's objects (:func:`runners.tracking.check_predictor_fits`
     checks a trained one the same way)."""
     found = tracking_terms(c["reward"])
@@ -246,7 +246,7 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
     ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None). The run
-    folder is locked while it runs (:mod:`trackrl.run_lock`: a second job there is refused)."""
+    folder is locked while it runs (:mod:`trackrl.core.run_lock`: a second job there is refused)."""
     rank = rank or RankInfo.from_env()
     run_dir = Path(run_dir or cfg.get("run_dir") or "outputs/run/manual").absolute()
     try:

@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from runners.rollout import Recorder
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 
 class TrainingVideo:

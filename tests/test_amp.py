@@ -11,7 +11,7 @@ import torch
 
 from runners.amp import (AdversarialReward, HumanWindows, discriminator_loss, make_discriminator,
                          relative_windows, style_reward)
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 torch.set_num_threads(1)
 
@@ -108,7 +108,7 @@ def test_term_keeps_and_resets_per_world_windows():
 @pytest.fixture(scope="module")
 def amp_run(human_motion_overrides, human_motion_artifact, tmp_path_factory):
     from runners.train import train
-    from trackrl.stage import compose
+    from trackrl.core.stage import compose
 
     # episodes of one iteration's 4 steps: every iteration ends (and logs) an episode in every world
     cfg = compose("run", human_motion_overrides + ["scale=smoke", "reward=amp", "episode_length=4"])
@@ -116,7 +116,7 @@ def amp_run(human_motion_overrides, human_motion_artifact, tmp_path_factory):
 
 
 def test_amp_run_trains_the_discriminator_each_iteration(amp_run, human_motion_artifact):
-    from trackrl.artifacts import Artifact
+    from trackrl.core.artifacts import Artifact
 
     assert [set(r["loss"]) >= {"amp_disc", "amp_gp", "surrogate"} for r in amp_run.curves] == [True, True]
     assert "Episode_Reward/amp" in amp_run.curves[-1]["log"]
@@ -128,7 +128,7 @@ def test_amp_run_trains_the_discriminator_each_iteration(amp_run, human_motion_a
 
 
 def test_amp_dense_preset_uses_dense_terms():
-    from trackrl.stage import compose, to_dict
+    from trackrl.core.stage import compose, to_dict
 
     c = to_dict(compose("run", ["reward=amp_dense"]))
     assert c["reward"]["method"] == "amp_dense" and c["reward"]["task_terms"] == c["task"]["dense_terms"]
@@ -140,7 +140,7 @@ def test_checkpoint_round_trip_restores_the_discriminator(human_motion_overrides
     from runners.amp import AMPPPO
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
     from runners.train import build_env, env_reward_cfg
-    from trackrl.stage import compose, to_dict
+    from trackrl.core.stage import compose, to_dict
 
     c = to_dict(compose("run", human_motion_overrides + ["scale=smoke", "reward=amp"]))
     env = build_env(c, env_reward_cfg(c["reward"]), "cpu")
@@ -161,7 +161,7 @@ def test_checkpoint_round_trip_restores_the_discriminator(human_motion_overrides
 def test_amp_algorithm_without_an_adversarial_term_is_a_config_error(human_motion_overrides, human_motion_artifact, tmp_path):
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
     from runners.train import build_env, env_reward_cfg
-    from trackrl.stage import compose, to_dict
+    from trackrl.core.stage import compose, to_dict
 
     c = to_dict(compose("run", human_motion_overrides + ["scale=smoke", "reward=task"]))
     env = build_env(c, env_reward_cfg(c["reward"]), "cpu")

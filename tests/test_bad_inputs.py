@@ -17,12 +17,12 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from trackrl.artifacts import Artifact, ArtifactWriter
-from trackrl.cache import cached
-from trackrl.config_schema import STAGE1, STAGE2, STAGE3
-from trackrl.errors import ArtifactError, ConfigError, DataError, TrackrlError
-from trackrl.stage import compose
-from trackrl.validation import validate
+from trackrl.core.artifacts import Artifact, ArtifactWriter
+from trackrl.core.cache import cached
+from trackrl.core.config_schema import STAGE1, STAGE2, STAGE3
+from trackrl.core.errors import ArtifactError, ConfigError, DataError, TrackrlError
+from trackrl.core.stage import compose
+from trackrl.core.validation import validate
 
 REPO = Path(__file__).resolve().parents[1]
 PRESETS = [[], ["scale=demo"], ["scale=smoke"], ["scale=gpu"], ["task=cabinet"], ["task=grasp_lift_clutter"],

@@ -13,9 +13,9 @@ import torch
 
 from envs.env import TrackEnv, make_env
 from envs.observations import critic_obs, observation_sizes
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 from trackrl.predictor import predictor_artifact
-from trackrl.stage import compose, to_dict
+from trackrl.core.stage import compose, to_dict
 
 from test_run import SMALL_PREDICTOR  # tests/ is on sys.path (pytest rootdir mode)
 

@@ -12,8 +12,8 @@ import pytest
 import yaml
 
 from data_pipeline import build_human_motion
-from trackrl.errors import DataError
-from trackrl.stage import compose
+from trackrl.core.errors import DataError
+from trackrl.core.stage import compose
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from trackrl.predictor import predictor_artifact
-from trackrl.stage import compose
+from trackrl.core.stage import compose
 
 from test_run import SMALL_PREDICTOR  # tests/ is on sys.path (pytest rootdir mode)
 

@@ -76,7 +76,7 @@ def test_guidance_of_a_trained_tiny_predictor(human_motion_overrides, human_moti
     from trackrl.predictor import load_predictor, predictor_artifact
     from trackrl.predictor.data import clouds_at, load_motion
     from trackrl.predictor.guidance import grasp_frames
-    from trackrl.stage import compose, to_dict
+    from trackrl.core.stage import compose, to_dict
 
     from test_run import SMALL_PREDICTOR
 

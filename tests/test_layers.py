@@ -2,32 +2,33 @@
 reads an earlier stage only through that stage's contract, nothing imports an entry point, and no
 import circle exists. Read from the sources with ``ast`` (every import, also those inside functions).
 
-Floors, bottom to top (docs/architecture.md):
-  0 foundations      trackrl.{errors, schemas, artifacts, cache, checksums, objects, stage, config_schema, validation,
-                     devices, foxglove*, mcap_check, preempt}
-  1 stage 1          data_pipeline                     human motion -> human_motion.mcap
-  2 stage 2          trackrl.predictor                 Π_h -> predictor.mcap
-  3 stage 3, env     envs                              the batched mujoco-warp env
-  4 stage 3, learn   runners                           PPO, baselines, retargeting, run.mcap, reports
-  5 entry points     trackrl.{run, play, report, retarget}, trackrl.predictor.train, data_pipeline.__main__
+A module's floor is its folder's (docs/architecture.md), bottom to top:
+  0 foundations      trackrl/core/                      errors, artifacts, cache, config, devices, ...
+  1 stage 1          data_pipeline/                     human motion -> human_motion.mcap
+  2 stage 2          trackrl/predictor/                 Π_h -> predictor.mcap
+  3 stage 3, env     envs/                              the batched mujoco-warp env
+  4 stage 3, learn   runners/                           PPO, baselines, retargeting, run.mcap, reports
+  5 commands         trackrl/*.py                       run, play, report, retarget, mcap_check
+The entry points are the console scripts' modules (pyproject.toml) and the commands' floor.
 """
 
 from __future__ import annotations
 
 import ast
+import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("trackrl", "data_pipeline", "envs", "runners")
-ENTRY_POINTS = {"trackrl.run", "trackrl.play", "trackrl.report", "trackrl.retarget", "trackrl.predictor.train",
-                "data_pipeline.__main__"}
-# (floor, stage) of a module by its longest matching prefix; stage None: not a stage (foundations, entry points)
-PREFIXES = {"trackrl": (0, None), "data_pipeline": (1, 1), "trackrl.predictor": (2, 2), "envs": (3, 3),
-            "runners": (4, 3)}
+# (floor, stage) of a module by the longest folder that holds it; stage None: not a stage (foundations, commands)
+FLOORS = {"trackrl/core": (0, None), "data_pipeline": (1, 1), "trackrl/predictor": (2, 2), "envs": (3, 3),
+          "runners": (4, 3), "trackrl": (5, None)}
+TOP = max(floor for floor, _ in FLOORS.values())
 # what a later stage may import of an earlier one: the package's public API and its artifact schema
 CONTRACTS = {1: {"data_pipeline", "data_pipeline.schema"}, 2: {"trackrl.predictor", "trackrl.predictor.artifact"}}
+SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 
 
 def module_name(path: Path) -> str:
@@ -60,10 +61,13 @@ def imports(name: str, path: Path, known: set[str]) -> set[str]:
 
 
 def place(name: str) -> tuple[int, int | None]:
-    if name in ENTRY_POINTS:
-        return 5, None
-    best = max((p for p in PREFIXES if name == p or name.startswith(p + ".")), key=len)
-    return PREFIXES[best]
+    path = name.replace(".", "/")
+    best = max((f for f in FLOORS if path == f or path.startswith(f + "/")), key=len)
+    return FLOORS[best]
+
+
+def entry_points(graph: dict[str, set[str]]) -> set[str]:
+    return {target.partition(":")[0] for target in SCRIPTS.values()} | {m for m in graph if place(m)[0] == TOP}
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +77,10 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_every_module_has_a_floor(graph):
-    assert {"trackrl.errors", "data_pipeline.build", "trackrl.predictor.fit", "envs.env", "runners.train"} <= set(graph)
+    assert {"trackrl.core.errors", "data_pipeline.build", "trackrl.predictor.fit", "envs.env", "runners.train"} <= set(graph)
     assert {place(m)[0] for m in graph} == {0, 1, 2, 3, 4, 5}
+    assert {m for m in graph if place(m)[0] == TOP} >= {"trackrl.run", "trackrl.play", "trackrl.report",
+                                                        "trackrl.retarget", "trackrl.mcap_check"}
 
 
 def test_no_import_runs_up_a_floor(graph):
@@ -96,8 +102,10 @@ def test_a_stage_reads_an_earlier_stage_only_through_its_contract(graph):
 
 
 def test_nothing_imports_an_entry_point_and_entry_points_are_thin(graph):
-    assert not [(m, d) for m, deps in graph.items() for d in deps if d in ENTRY_POINTS]
-    long = {m: n for m in ENTRY_POINTS if (n := len(sources()[m].read_text().splitlines())) > 60}
+    entries = entry_points(graph)
+    assert not [(m, d) for m, deps in graph.items() for d in deps if d in entries]
+    scripts = {target.partition(":")[0] for target in SCRIPTS.values()}
+    long = {m: n for m in scripts if (n := len(sources()[m].read_text().splitlines())) > 60}
     assert not long, f"entry points hold the work instead of calling it: {long}"
 
 
@@ -125,18 +133,20 @@ def test_the_checks_see_a_violation(tmp_path):
     runs up four floors."""
     mod = tmp_path / "errors.py"
     mod.write_text("from .stage import to_dict\n\n\ndef f():\n    import runners.train\n")
-    found = imports("trackrl.errors", mod, {"trackrl.errors", "trackrl.stage", "runners.train"})
-    assert found == {"trackrl.stage", "runners.train"}
-    assert place("runners.train")[0] - place("trackrl.errors")[0] == 4
-    assert place("trackrl.predictor.fit") == (2, 2) and place("trackrl.predictor.train") == (5, None)
+    found = imports("trackrl.core.errors", mod, {"trackrl.core.errors", "trackrl.core.stage", "runners.train"})
+    assert found == {"trackrl.core.stage", "runners.train"}
+    assert place("runners.train")[0] - place("trackrl.core.errors")[0] == 4
+    assert place("trackrl.predictor.fit") == (2, 2) and place("trackrl.run") == (5, None)
+    assert place("trackrl.core.stage") == (0, None) and place("trackrl") == (5, None)
 
 
-def test_console_scripts_name_the_entry_points():
+def test_console_scripts_name_the_entry_points(graph):
     import importlib
-    import tomllib
 
-    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
-    assert {"trackrl-run", "trackrl-play", "trackrl-report", "trackrl-predictor", "trackrl-data"} <= set(scripts)
-    for name, target in scripts.items():
+    assert {"trackrl-run", "trackrl-play", "trackrl-report", "trackrl-predictor", "trackrl-data"} <= set(SCRIPTS)
+    for name, target in SCRIPTS.items():
         module, _, attr = target.partition(":")
-        assert module in ENTRY_POINTS and callable(getattr(importlib.import_module(module), attr)), name
+        assert module in graph and callable(getattr(importlib.import_module(module), attr)), name
+    # the commands' floor holds the commands: each top-floor module (but the package's face) is run by name
+    top = {m for m in graph if place(m)[0] == TOP} - {"trackrl"}
+    assert all('if __name__ == "__main__":' in sources()[m].read_text() for m in top), top

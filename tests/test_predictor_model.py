@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 from trackrl.predictor import IncrementalPredictor, build_model
 
 N, W, O, P = 6, 40, 3, 12

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from trackrl.artifacts import ArtifactWriter
-from trackrl.devices import resolve_device
-from trackrl.errors import ArtifactError, ConfigError, DataError
+from trackrl.core.artifacts import ArtifactWriter
+from trackrl.core.devices import resolve_device
+from trackrl.core.errors import ArtifactError, ConfigError, DataError
 from trackrl.predictor import IncrementalPredictor, load_predictor, predictor_artifact
 from trackrl.predictor import fit as train_mod
 from trackrl.predictor.artifact import metrics
 from trackrl.predictor.data import load_motion
-from trackrl.stage import compose, to_dict
+from trackrl.core.stage import compose, to_dict
 
 # a very small model and short windows: a few hundred steps take seconds on one core
 SMALL = ["predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32",

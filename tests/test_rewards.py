@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from envs import rewards
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 torch.set_num_threads(1)
 

@@ -12,8 +12,8 @@ from envs.observations import policy_layout
 from runners.export import onnx_metadata
 from runners.train import train
 from tests.test_run import SMALL_RUN
-from trackrl.artifacts import Artifact
-from trackrl.stage import compose
+from trackrl.core.artifacts import Artifact
+from trackrl.core.stage import compose
 
 torch.set_num_threads(1)
 TESTS = Path(__file__).resolve().parent

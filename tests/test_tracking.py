@@ -7,7 +7,7 @@ import copy
 import pytest
 import torch
 
-from trackrl.errors import ArtifactError, ConfigError, TrackrlError
+from trackrl.core.errors import ArtifactError, ConfigError, TrackrlError
 from trackrl.predictor.model import build_model
 from runners.tracking import TrackingReward, tracking_error
 

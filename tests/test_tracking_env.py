@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from runners.tracking import TrackingReward
-from trackrl.artifacts import Artifact, ArtifactWriter
-from trackrl.errors import ArtifactError
+from trackrl.core.artifacts import Artifact, ArtifactWriter
+from trackrl.core.errors import ArtifactError
 from trackrl.predictor import SCHEMA_VERSION, STAGE, IncrementalPredictor, load_predictor, predictor_artifact
-from trackrl.stage import compose, to_dict
+from trackrl.core.stage import compose, to_dict
 
 from test_run import SMALL_PREDICTOR, SMALL_RUN  # tests/ is on sys.path (pytest rootdir mode)
 

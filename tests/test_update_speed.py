@@ -15,8 +15,8 @@ from runners.models import PointNetMLPModel
 from runners.runner import TrackrlRunner, train_cfg_from
 from runners.speed import apply_speed
 from runners.train import build_stage3, train
-from trackrl.errors import ConfigError
-from trackrl.stage import compose, to_dict
+from trackrl.core.errors import ConfigError
+from trackrl.core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 T = 4

@@ -11,8 +11,8 @@ import argparse
 import sys
 
 from runners.report import write_report
-from trackrl.errors import TrackrlError
-from trackrl.preempt import interruptible
+from trackrl.core.errors import TrackrlError
+from trackrl.core.preempt import interruptible
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,7 +9,7 @@ model:
   pointnet: [64, 128, 256]   # per-point MLP widths before max-pool (code: 512, 512, 512)
   max_objects: 5
   num_points: 100
-  vocab: 22              # goal labels 0..21 (trackrl.objects.NUM_LABELS)
+  vocab: 22              # goal labels 0..21 (trackrl.core.objects.NUM_LABELS)
   position: relative     # learned per-head bias on step distance | timestep (code: learned step embedding)
   max_timestep: 256
   output: delta          # next = input + Δ | absolute (code)

@@ -14,7 +14,7 @@ from pathlib import Path
 import mujoco
 
 from envs.robots.spec import RobotSpec, parse_keypoints
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 
 def make_robot(cfg: dict) -> RobotSpec:

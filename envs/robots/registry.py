@@ -11,8 +11,8 @@ import pkgutil
 from pathlib import Path
 
 from envs.robots.spec import RobotSpec
-from trackrl.errors import ConfigError
-from trackrl.stage import to_dict
+from trackrl.core.errors import ConfigError
+from trackrl.core.stage import to_dict
 
 _PKG = Path(__file__).resolve().parent
 _NOT_ROBOTS = {"spec", "registry", "parts", "kinematics", "scripted", "render", "xarm7"}
@@ -49,7 +49,7 @@ def robot_config(name: str, overrides=()) -> dict:
     the same values Hydra's ``robot=<name> robot.x=...`` gives; for tests and scripts."""
     from omegaconf import OmegaConf
 
-    from trackrl.stage import CONF_DIR
+    from trackrl.core.stage import CONF_DIR
 
     path = CONF_DIR / "robot" / f"{name}.yaml"
     if not path.exists():

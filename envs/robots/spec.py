@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from envs import physics
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 HUMAN_ORDER = ("thumb", "index", "middle", "ring", "little")
 

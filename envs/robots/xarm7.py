@@ -113,5 +113,5 @@ def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: di
 
 
 def _config_error(msg: str):
-    from trackrl.errors import ConfigError
+    from trackrl.core.errors import ConfigError
     return ConfigError(msg)

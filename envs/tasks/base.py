@@ -35,7 +35,7 @@ import torch
 
 from envs.observations import quat_rotate
 from envs.tasks import scene
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 
 @functools.lru_cache(maxsize=64)

@@ -12,7 +12,7 @@ import pkgutil
 from pathlib import Path
 
 from envs.tasks.base import Task
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 _PKG = Path(__file__).resolve().parent
 _NOT_TASKS = {"base", "registry", "scene"}

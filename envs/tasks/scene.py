@@ -30,8 +30,8 @@ import mujoco
 import numpy as np
 
 from envs import physics
-from trackrl.errors import ConfigError, DataError
-from trackrl.objects import OBJECT_IDS, OBJECT_MASS, load_mesh, surface_points
+from trackrl.core.errors import ConfigError, DataError
+from trackrl.core.objects import OBJECT_IDS, OBJECT_MASS, load_mesh, surface_points
 
 MESH = mujoco.mjtGeom.mjGEOM_MESH
 BOX = mujoco.mjtGeom.mjGEOM_BOX
@@ -45,7 +45,7 @@ class ObjectAsset:
     label: int                 # DexYCB id 1..21 (the predictor's label)
     mass: float                # kg
     hull: np.ndarray           # [V, 3] collision-hull vertices, mesh frame
-    points: np.ndarray         # [P, 3] surface points (trackrl.objects.surface_points), mesh frame
+    points: np.ndarray         # [P, 3] surface points (trackrl.core.objects.surface_points), mesh frame
     box_pos: np.ndarray        # oriented bounding box centre, half sizes, quat (w, x, y, z)
     box_half: np.ndarray
     box_quat: np.ndarray

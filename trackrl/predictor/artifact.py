@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackrl.artifacts import Artifact, ArtifactWriter
-from trackrl.cache import cache_key
-from trackrl.errors import ArtifactError
+from trackrl.core.artifacts import Artifact, ArtifactWriter
+from trackrl.core.cache import cache_key
+from trackrl.core.errors import ArtifactError
 from trackrl.predictor.model import ModelConfig, Predictor
-from trackrl.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj
+from trackrl.core.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj
 
 STAGE = "predictor"
 SCHEMA_VERSION = 1
@@ -71,7 +71,7 @@ def write_predictor(path: Path, pcfg: dict, model: Predictor, *, fps: float, key
 
 
 def _write_rollouts(w: ArtifactWriter, viz, fps: float) -> None:
-    from trackrl import foxglove
+    from trackrl.core import foxglove
 
     frame, start = 0, w.timeline()
     for true, pred, clouds, mask in viz:

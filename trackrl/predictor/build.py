@@ -14,14 +14,14 @@ from pathlib import Path
 import torch
 
 from data_pipeline import human_motion_artifact
-from trackrl.artifacts import Artifact
-from trackrl.cache import artifacts_dir, cached
-from trackrl.devices import resolve_device
+from trackrl.core.artifacts import Artifact
+from trackrl.core.cache import artifacts_dir, cached
+from trackrl.core.devices import resolve_device
 from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, stage_key, write_predictor
 from trackrl.predictor.data import load_motion, open_motion
-from trackrl.config_schema import STAGE2
-from trackrl.stage import setup_torch, to_dict
-from trackrl.validation import validate
+from trackrl.core.config_schema import STAGE2
+from trackrl.core.stage import setup_torch, to_dict
+from trackrl.core.validation import validate
 
 PLOT_NAME = "predictor_eval.png"
 CHECKPOINT_NAME = "checkpoint.pt"

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from trackrl import atomic
+from trackrl.core import atomic
 from trackrl.predictor.data import MotionData, clouds_at, gather, tile_windows
 from trackrl.predictor.incremental import IncrementalPredictor
 from trackrl.predictor.model import Predictor

@@ -7,7 +7,7 @@ keypoints only, scene-consistent augmentation, AdamW with linear warmup + cosine
 clipping, bf16 autocast on CUDA. A checkpoint is written after every ``checkpoint_every`` epochs
 (and the last) next to the artifact, with the validation loss;
 ``resume=true`` continues from it (same data order: each epoch's shuffle and augmentation are
-seeded by (seed, epoch)). A stop signal (:mod:`trackrl.preempt`: preemption, a time limit) ends the
+seeded by (seed, epoch)). A stop signal (:mod:`trackrl.core.preempt`: preemption, a time limit) ends the
 job after the current epoch with its checkpoint; launched again, it continues. A non-finite loss
 stops the job with one message and leaves the last good checkpoint in place. TensorBoard scalars go
 to ``tb_dir`` (the command's Hydra run folder).
@@ -22,8 +22,8 @@ from pathlib import Path
 
 import torch
 
-from trackrl import atomic, preempt
-from trackrl.errors import ConfigError, TrackrlError
+from trackrl.core import atomic, preempt
+from trackrl.core.errors import ConfigError, TrackrlError
 from trackrl.predictor.data import (MotionData, augment, check_trainable, gather,
                                     normalization_stats, tile_windows)
 from trackrl.predictor.model import ModelConfig, Predictor, build_model

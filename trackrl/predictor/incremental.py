@@ -34,7 +34,7 @@ import copy
 
 import torch
 
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 from trackrl.predictor.model import NUM_FINGERTIPS, Predictor
 
 

@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trackrl.errors import ConfigError
+from trackrl.core.errors import ConfigError
 
 NUM_FINGERTIPS = 5
 KP_DIM = NUM_FINGERTIPS * 3
@@ -56,7 +56,7 @@ class ModelConfig:
     pointnet: list[int] = field(default_factory=lambda: [64, 128, 256])  # per-point MLP widths
     max_objects: int = 5
     num_points: int = 100
-    vocab: int = 22              # goal labels 0..21 (trackrl.objects.NUM_LABELS)
+    vocab: int = 22              # goal labels 0..21 (trackrl.core.objects.NUM_LABELS)
     position: str = "relative"   # relative | timestep
     max_timestep: int = 256      # timestep embeddings (position=timestep); later steps clamp
     output: str = "delta"        # delta | absolute

@@ -5,7 +5,7 @@
 
 Stage 1 is built first if its artifact is missing; a cache hit does nothing. The job is
 :func:`trackrl.predictor.build.predictor_artifact`; TensorBoard scalars go to the Hydra run folder.
-A stop signal (:mod:`trackrl.preempt`) ends training after the current epoch with its checkpoint.
+A stop signal (:mod:`trackrl.core.preempt`) ends training after the current epoch with its checkpoint.
 """
 
 from __future__ import annotations
@@ -17,18 +17,18 @@ import sys
 import hydra
 from hydra.core.hydra_config import HydraConfig
 
-from trackrl import preempt
+from trackrl.core import preempt
 from trackrl.predictor.build import predictor_artifact
-from trackrl.stage import CONF_DIR, check_run_dir, user_errors
+from trackrl.core.stage import CONF_DIR, check_run_dir, user_errors
 
 
 def main() -> None:
     """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
     with user_errors():
         check_run_dir(sys.argv[1:])
-    from trackrl.preempt import exit_quietly
+    from trackrl.core.preempt import exit_quietly
 
-    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.preempt)
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.core.preempt)
         hydra_main()
 
 

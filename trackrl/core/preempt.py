@@ -16,7 +16,7 @@ their clean points with :func:`check` — PPO after each learning iteration but 
 
 Ctrl-C (SIGINT) is a stop signal too, the person's own: the first one stops at the next clean point
 with a checkpoint (exit status 130), a second one stops at once — a ``KeyboardInterrupt`` that every
-write on its way cleans up after (:mod:`trackrl.atomic`), ending in one line, not a traceback
+write on its way cleans up after (:mod:`trackrl.core.atomic`), ending in one line, not a traceback
 (:func:`interruptible`; the stages without a training loop run in it alone).
 
 The relaunched job (same folder, same config) resumes from that checkpoint without ``resume=true``:

@@ -1,12 +1,12 @@
 """``validate(cfg, groups)``: check a composed stage config before any work starts.
 
 Every entry point's plain function calls it right after composing (stage 1:
-:data:`~trackrl.config_schema.STAGE1`, stage 2: ``STAGE2``, stage 3: ``STAGE3``). It checks the
-types and ranges of :mod:`trackrl.config_schema`, refuses NaN/inf in every float of the groups it
+:data:`~trackrl.core.config_schema.STAGE1`, stage 2: ``STAGE2``, stage 3: ``STAGE3``). It checks the
+types and ranges of :mod:`trackrl.core.config_schema`, refuses NaN/inf in every float of the groups it
 reads, checks what must exist (a DexYCB root, a custom robot's MJCF) and that ``artifacts_dir`` is
 writable (probed with a temporary file), and for stage 3 that the Π_h it would train fits the task
 (label vocabulary, cloud size) -- all before minutes of stage 1-2 work. Every problem found is named
-in one :class:`~trackrl.errors.ConfigError` line: ``key=value: expected ...``.
+in one :class:`~trackrl.core.errors.ConfigError` line: ``key=value: expected ...``.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from trackrl.config_schema import GROUPS, Rule
-from trackrl.errors import ConfigError, DataError
+from trackrl.core.config_schema import GROUPS, Rule
+from trackrl.core.errors import ConfigError, DataError
 
 _ABSENT = object()
 _MISSING = "???"
@@ -205,7 +205,7 @@ def check_writable(folder: str | os.PathLike, key: str) -> None:
 def check_artifacts_dir(folder: str) -> None:
     """A writable ``artifacts_dir``; an existing read-only one (a shared, complete cache) is accepted
     with a warning: its hits need only reads, and a miss is refused when it must write
-    (:func:`trackrl.atomic.prepare_folder`)."""
+    (:func:`trackrl.core.atomic.prepare_folder`)."""
     path = Path(folder).absolute()
     if path.is_dir() and not os.access(path, os.W_OK):
         print(f"[trackrl] warning: artifacts_dir={folder} is read-only: only artifacts already in it can be used")
