@@ -10,7 +10,10 @@ a user types it).
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -344,3 +347,15 @@ CASES = [
     Case("dexycb root unset", D, "other", ["source=dexycb", "source.root=null"], names=("source.root",),
          base="dexycb"),
 ]
+
+
+# the commands the cases run (a subprocess each, as a user would type them)
+ROOT = Path(__file__).resolve().parents[1]
+MODULES = {"data": "data_pipeline", "predictor": "trackrl.predictor.train", "run": "trackrl.run",
+           "play": "trackrl.play", "retarget": "trackrl.retarget", "report": "trackrl.report"}
+
+
+def run_command(stage: str, args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT), "HYDRA_FULL_ERROR": "0"}
+    return subprocess.run([sys.executable, "-m", MODULES[stage], *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)

@@ -23,7 +23,6 @@ schema), :mod:`benchmarks.fault_cases`.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -34,18 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bad_input_cases import CASES, Case, Work  # noqa: E402
+from bad_input_cases import CASES, Case, Work, run_command  # noqa: E402
 from fault_cases import FAULTS, release_holders  # noqa: E402
-
-MODULES = {"data": "data_pipeline", "predictor": "trackrl.predictor.train", "run": "trackrl.run",
-           "play": "trackrl.play", "retarget": "trackrl.retarget", "report": "trackrl.report"}
-
-
-def run_command(stage: str, args: list[str], timeout: int = 600) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT), "HYDRA_FULL_ERROR": "0"}
-    return subprocess.run([sys.executable, "-m", MODULES[stage], *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=timeout)
-
 
 def classify(case: Case, p: subprocess.CompletedProcess, work: Work) -> tuple[str, str]:
     """(outcome, the line that shows it)."""

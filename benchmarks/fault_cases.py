@@ -21,7 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from bad_input_cases import Case, Work, garble, in_output
+from bad_input_cases import MODULES, Case, Work, garble, in_output, run_command
 
 ROOT = Path(__file__).resolve().parents[1]
 HOLD = ("import sys; from trackrl.core import run_lock; run_lock.acquire(sys.argv[1], log=lambda s: None); "
@@ -66,7 +66,6 @@ def _nothing_written(work: Work) -> tuple[bool, str]:
 
 def _interrupt(stage: str, args: list[str], marker: str, times: int, delay: float = 0.0):
     """Run a command, and once ``marker`` is printed send it ``times`` SIGINTs (50 ms apart)."""
-    from bad_inputs import MODULES
 
     p = subprocess.Popen([sys.executable, "-m", MODULES[stage], *args], cwd=ROOT, env=ENV, text=True,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -148,8 +147,7 @@ INJECT = ("import errno, runpy, sys; import trackrl.core.atomic as a; real = a._
 
 def _disk_full(stage: str, where: str, size: str):
     def command(work: Work):
-        from bad_inputs import MODULES
-
+    
         disk = _small_disk(work, f"disk_{stage}", size)
         target = disk or work.folder / f"disk_{stage}"
         work.state[f"disk_{stage}"] = target
@@ -173,7 +171,6 @@ def _disk_clean(stage: str):
 
 
 def _refused_first(work: Work) -> None:
-    from bad_inputs import run_command
 
     folder = work.folder / "runs" / "refused_first"
     p = run_command("run", work.common("run", "synthetic") + ["num_envs=0", f"hydra.run.dir={folder}"])
@@ -193,7 +190,6 @@ def _no_stray_folder(work: Work) -> tuple[bool, str]:
 
 
 def _lenient_build(work: Work) -> None:
-    from bad_inputs import run_command
 
     root = work.copy_dataset("lenient")
     next(root.glob("*-subject-*/*/meta.yml")).unlink()
