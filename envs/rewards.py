@@ -1,11 +1,13 @@
-"""Reward terms and the reward manager.
+"""The reward terms several tasks share, and the reward manager.
 
 A term is a plain function ``f(env, **params) -> Tensor[N]`` or, when it keeps per-world state, a
 class instantiated as ``Term(env, **params)``, called as ``term(env)``, with ``reset(env_ids)`` and
 ``critic_state() -> Tensor[N, D]``: what the term remembers, which the env appends to the critic's
 observation (:func:`envs.observations.critic_state`). A term's reward can depend on that memory (the
 closest distance so far, whether a bonus was paid), so a critic that does not see it cannot tell two
-worlds apart whose future rewards differ; the env refuses a term with ``reset`` but no ``critic_state``.
+worlds apart whose future rewards differ; the env refuses a term with ``reset`` but no
+``critic_state``. A term only one task uses lives in that task's module
+(cabinet's drawer terms: :mod:`envs.tasks.cabinet`).
 The reward is ``scale * sum_i weight_i * term_i(env)``. Config (``conf/reward/<preset>.yaml``)::
 
     reward:
@@ -46,12 +48,6 @@ def near_goal(env) -> torch.Tensor:
     return env.task.near_goal.float()
 
 
-def handle_grasp(env, radius: float = 0.05) -> torch.Tensor:
-    """Fraction of the rewarded fingertips within ``radius`` of the target (cabinet: the handle)."""
-    close = (env.task.fingertip_dist < radius) & env.keypoint_rewarded
-    return close.float().sum(-1) / env.keypoint_rewarded.float().sum()
-
-
 def reach(env, sigma: float = 0.1) -> torch.Tensor:
     """Per-step approach reward 1 - tanh(d / sigma), d = mean distance of the rewarded fingertips to
     the target (Isaac Lab dexsuite's position term): an option for staying near the object, which
@@ -60,15 +56,12 @@ def reach(env, sigma: float = 0.1) -> torch.Tensor:
     return 1.0 - torch.tanh(d / float(sigma))
 
 
-def drawer_open(env, limit: float = 0.32, bonus: float = 1.0) -> torch.Tensor:
-    """The paper's cabinet task reward: x * (1 + bonus * [x >= limit]), x = drawer opening (m)."""
-    x = env.task.drawer_opening
-    return x * (1.0 + bonus * (x >= limit).float())
-
-
 # ------------------------------------------------------------------ stateful terms (classes)
-class _PerWorld:
-    """A term that remembers one value per world, re-initialised from ``current`` at reset."""
+class PerWorldTerm:
+    """A stateful term that remembers one value per world (``last``), re-initialised from
+    ``current(env)`` at reset and shown to the critic as it is; a subclass defines ``current`` and
+    ``__call__`` (the reward, updating ``last``). Task-only ones live in their task's module
+    (``envs.tasks.cabinet:OpeningProgress``)."""
 
     def __init__(self, env):
         self.env = env
@@ -84,7 +77,7 @@ class _PerWorld:
         return self.last.float().reshape(self.env.num_envs, -1)
 
 
-class GoalProgress(_PerWorld):
+class GoalProgress(PerWorldTerm):
     """The paper's sparse reward: (lifted) * ReLU(d_{t-1} - d_t), d = target-to-goal distance."""
 
     def current(self, env):
@@ -97,7 +90,7 @@ class GoalProgress(_PerWorld):
         return r
 
 
-class GoalDelta(_PerWorld):
+class GoalDelta(PerWorldTerm):
     """AllegroKuka keypoint-delta after lift: improvement of the closest goal distance so far."""
 
     def current(self, env):
@@ -111,7 +104,7 @@ class GoalDelta(_PerWorld):
         return r
 
 
-class FingertipDelta(_PerWorld):
+class FingertipDelta(PerWorldTerm):
     """AllegroKuka fingertip-delta: improvement of each rewarded fingertip's closest distance to the
     target so far, summed, before lift (cabinet: the approach to the handle; nothing lifts there)."""
 
@@ -125,7 +118,7 @@ class FingertipDelta(_PerWorld):
         return r
 
 
-class LiftBonus(_PerWorld):
+class LiftBonus(PerWorldTerm):
     """One-time bonus the first step the target is ``threshold`` above its resting height."""
 
     def __init__(self, env, threshold: float = 0.15):
@@ -140,19 +133,6 @@ class LiftBonus(_PerWorld):
         now = self.current(env)
         r = (now & ~self.last).float()
         self.last = self.last | now
-        return r
-
-
-class OpeningProgress(_PerWorld):
-    """Improvement of the widest drawer opening so far (m)."""
-
-    def current(self, env):
-        return env.task.drawer_opening
-
-    def __call__(self, env):
-        x = self.current(env)
-        r = (x - self.last).clamp(min=0.0)
-        self.last = torch.maximum(self.last, x)
         return r
 
 

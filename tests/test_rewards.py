@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from envs import rewards
+from envs.tasks import cabinet
 from trackrl.core.errors import ConfigError
 
 torch.set_num_threads(1)
@@ -65,13 +66,13 @@ def test_lift_height_and_bonus():
 
 def test_drawer_open_energy_handle_near_goal():
     env = fake_env()
-    assert torch.allclose(rewards.drawer_open(env, limit=0.32, bonus=1.0), torch.tensor([0.1, 0.64, 0.8]))
+    assert torch.allclose(cabinet.drawer_open(env, limit=0.32, bonus=1.0), torch.tensor([0.1, 0.64, 0.8]))
     assert torch.allclose(rewards.joint_speed_l1(env, part="arm"), torch.tensor([3.0, 0.0, 0.0]))
     assert torch.allclose(rewards.joint_speed_l1(env, part="hand"), torch.tensor([0.5, 3.0, 0.0]))
     assert torch.allclose(rewards.near_goal(env), torch.tensor([1.0, 0.0, 0.0]))
     env.task.fingertip_dist[0, :2] = 0.01
-    assert torch.allclose(rewards.handle_grasp(env, radius=0.05), torch.tensor([0.5, 0.0, 0.0]))
-    op = rewards.OpeningProgress(env)
+    assert torch.allclose(cabinet.handle_grasp(env, radius=0.05), torch.tensor([0.5, 0.0, 0.0]))
+    op = cabinet.OpeningProgress(env)
     env.task.drawer_opening = torch.tensor([0.15, 0.30, 0.4])
     assert torch.allclose(op(env), torch.tensor([0.05, 0.0, 0.0]))
 

@@ -18,8 +18,8 @@ randomize:
   arm_noise_range: 0.0    # + this fraction of each arm joint's range (IsaacGymEnvs AllegroKuka: 0.1)
 dense_terms:
   approach: {func: "envs.rewards:FingertipDelta", weight: 50.0}
-  grasp_handle: {func: "envs.rewards:handle_grasp", weight: 1.0, params: {radius: 0.05}}
-  opening: {func: "envs.rewards:OpeningProgress", weight: 500.0}
+  grasp_handle: {func: "envs.tasks.cabinet:handle_grasp", weight: 1.0, params: {radius: 0.05}}
+  opening: {func: "envs.tasks.cabinet:OpeningProgress", weight: 500.0}
   success_bonus: {func: "envs.rewards:near_goal", weight: 100.0}   # 1000 / success steps (10)
 task_terms:
-  drawer: {func: "envs.rewards:drawer_open", weight: 10.0, params: {limit: 0.32, bonus: 1.0}}
+  drawer: {func: "envs.tasks.cabinet:drawer_open", weight: 10.0, params: {limit: 0.32, bonus: 1.0}}

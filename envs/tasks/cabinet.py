@@ -7,6 +7,9 @@ the drawer's pose; ``target_pos`` is the handle centre (fingertip distances are 
 ``drawer_opening`` is the slide joint's position (m). Success: opening >= ``success_opening``
 (0.32 m) for ``hold_seconds`` (10 control steps = 0.5 s). Failure: time-out only. No goal label
 (label 0 = none).
+
+The task's own terms (named in conf/task/cabinet.yaml): the critic's :func:`drawer_state`, the sparse
+reward :func:`drawer_open`, and the dense reward's :func:`handle_grasp` and :class:`OpeningProgress`.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import torch
 
 from envs.observations import quat_rotate
+from envs.rewards import PerWorldTerm
 from envs.tasks import scene
 from envs.tasks.base import Task
 
@@ -83,6 +87,31 @@ class Cabinet(Task):
 def drawer_state(env) -> torch.Tensor:
     """Critic observation term: the drawer's opening (m) and its velocity (m/s), [N, 2]."""
     return env.task.drawer_state
+
+
+def drawer_open(env, limit: float = 0.32, bonus: float = 1.0) -> torch.Tensor:
+    """Reward term, the paper's cabinet task reward: x * (1 + bonus * [x >= limit]), x = drawer opening (m)."""
+    x = env.task.drawer_opening
+    return x * (1.0 + bonus * (x >= limit).float())
+
+
+def handle_grasp(env, radius: float = 0.05) -> torch.Tensor:
+    """Reward term: the fraction of the rewarded fingertips within ``radius`` of the handle."""
+    close = (env.task.fingertip_dist < radius) & env.keypoint_rewarded
+    return close.float().sum(-1) / env.keypoint_rewarded.float().sum()
+
+
+class OpeningProgress(PerWorldTerm):
+    """Reward term: improvement of the widest drawer opening so far (m)."""
+
+    def current(self, env):
+        return env.task.drawer_opening
+
+    def __call__(self, env):
+        x = self.current(env)
+        r = (x - self.last).clamp(min=0.0)
+        self.last = torch.maximum(self.last, x)
+        return r
 
 
 def make_task(cfg: dict) -> Cabinet:
