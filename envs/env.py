@@ -16,7 +16,8 @@ Stage boundary (what rsl-rl and the PPO stage use)::
     An episode ends on the task's success, on one of its termination terms (its yaml's
     ``terminations``, logged as ``Episode/fail_<name>``), on a time-out or a non-finite world.
 
-Observation groups: :mod:`envs.observations`. Rewards: :mod:`envs.rewards`.
+Observation groups: :mod:`envs.observations`. Rewards: :mod:`envs.rewards`. Terminations:
+:mod:`envs.terminations`. Every term a config names is loaded and checked by :mod:`envs.terms`.
 
 Physics: ``sim.decimation`` mujoco-warp steps per control step and a kinematics pass (so body and
 site poses are those of the new qpos), captured in one warp graph (``wp.ScopedCapture``; CPU and
@@ -45,7 +46,7 @@ from envs.rewards import RewardManager
 from envs.robots import load_robot
 from envs.tasks import scene
 from envs.tasks.registry import make_task
-from envs.terms import plain_terms
+from envs.terminations import Terminations
 from trackrl.core.devices import resolve_device
 from trackrl.core.errors import ConfigError
 from trackrl.core.stage import compose, to_dict
@@ -121,9 +122,9 @@ class TrackEnv(VecEnv):
         self.reset_all()
         # the task's own observation and termination terms (its yaml), checked on the reset state
         self.task_obs = observations.bind_task_terms(self, c["task"]["observations"])
-        self.terminations = plain_terms(self, c["task"]["terminations"], "task.terminations")
-        self._log = {f"Episode/{k}": torch.tensor(0.0, device=self.device) for k in
-                     ["success"] + [f"fail_{name}" for name, _, _ in self.terminations] + ["fail_timeout", "length"]}
+        self.terminations = Terminations(self, c["task"]["terminations"])
+        self._log = {k: torch.tensor(0.0, device=self.device) for k in
+                     ["Episode/success", *self.terminations.log_keys, "Episode/fail_timeout", "Episode/length"]}
         self.rewards = RewardManager(self, c["reward"], term_args)
         self._log.update({f"Episode_Reward/{n}": torch.tensor(0.0, device=self.device)
                           for n in self.rewards.names})
@@ -346,7 +347,7 @@ class TrackEnv(VecEnv):
         self.task.update(self)
         rew = self.rewards.compute(~bad)
         time_out = self.episode_length_buf >= self.max_episode_length
-        failed = self._failures()
+        failed = self.terminations.compute()
         terminated = self.task.success | failed.any(0) | bad
         dones = terminated | time_out
         ids = dones.nonzero(as_tuple=False).flatten()
@@ -380,17 +381,10 @@ class TrackEnv(VecEnv):
         over |= (self._nacon[0] > self._con_world.shape[0]) & (counts >= self.nconmax)
         return ~finite | over
 
-    def _failures(self) -> torch.Tensor:
-        """[K, N] bool: which of the task's K termination terms hold in each world."""
-        if not self.terminations:
-            return torch.zeros(0, self.num_envs, dtype=torch.bool, device=self.device)
-        return torch.stack([fn(self, **params) for _, fn, params in self.terminations])
-
     def _episode_log(self, ids, failed, time_out) -> None:
         t = self.task
         self._log["Episode/success"] = t.success[ids].float().mean()
-        for k, (name, _, _) in enumerate(self.terminations):
-            self._log[f"Episode/fail_{name}"] = failed[k, ids].float().mean()
+        self._log.update(self.terminations.episode_log(failed, ids))
         self._log["Episode/fail_timeout"] = time_out[ids].float().mean()
         self._log["Episode/length"] = self.episode_length_buf[ids].float().mean()
         if self.pregrasp is not None:

@@ -41,9 +41,10 @@ rsl-rl concatenates each group into one flat [N, D] tensor, so there are three k
     to come), and γV(s') - V(s) pays the policy for moving away — the IsaacGymEnvs AllegroKuka env
     and the released trackr env give their critics the same items.
 
-A task term is ``f(env, **params) -> [N, D]`` named in the task yaml as
+A task term is ``f(env, **params) -> [N, ...]`` (flattened to [N, D]) named in the task yaml as
 ``{func: "module:attr", params: {...}, unit: "..."}`` (``unit`` documents the policy layout that the
-ONNX metadata carries); :func:`bind_task_terms` checks each once when the env is built.
+ONNX metadata carries); :func:`bind_task_terms` loads each with :func:`envs.terms.load_terms`, which
+calls it once when the env is built (its width is measured then).
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
-from envs.terms import plain_terms
+from envs.terms import OBSERVATION, Term, load_terms, task_yaml
 from trackrl.core.errors import ConfigError
 from trackrl.core.objects import NUM_LABELS
 
@@ -65,33 +66,19 @@ def quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     return v + w * t + torch.cross(u.expand_as(v), t, dim=-1)
 
 
-class TaskTerm:
-    """One observation term of the task: ``fn(env, **params)`` -> [N, width]."""
-
-    def __init__(self, name: str, fn, params: dict, width: int, unit: str):
-        self.name, self.fn, self.params, self.width, self.unit = name, fn, params, width, unit
-
-    def __call__(self, env) -> torch.Tensor:
-        return self.fn(env, **self.params).reshape(env.num_envs, -1)
-
-
-def bind_task_terms(env, cfg: dict) -> dict[str, list[TaskTerm]]:
-    """The task yaml's ``observations`` ({policy: {name: term}, critic: {...}}) -> {group: [TaskTerm]},
+def bind_task_terms(env, cfg: dict) -> dict[str, list[Term]]:
+    """The task yaml's ``observations`` ({policy: {name: term}, critic: {...}}) -> {group: [Term]},
     each called once on the env's current state (params checked, width measured)."""
     if not isinstance(cfg, dict) or set(cfg) != set(GROUPS):
-        raise ConfigError(f"task.observations: expected the groups {list(GROUPS)} (each {{name: {{func, "
-                          f"params, unit}}}}), got {cfg!r}")
-    out = {}
-    for group in GROUPS:
-        specs = cfg[group] or {}
-        for name, spec in specs.items():
-            if not isinstance(spec, dict) or "unit" not in spec:
-                raise ConfigError(f"task.observations.{group}.{name}: expected {{func, params, unit}} (unit: "
-                                  f"what the values are, e.g. 'm, table frame')")
-        out[group] = [TaskTerm(name, fn, params, int(fn(env, **params).reshape(env.num_envs, -1).shape[1]),
-                               str(specs[name]["unit"]))
-                      for name, fn, params in plain_terms(env, specs, f"task.observations.{group}")]
-    return out
+        raise ConfigError(f"task.observations ({task_yaml(env)}): expected the groups {list(GROUPS)}, each "
+                          f"{{name: {OBSERVATION.form}}}; got {cfg!r}")
+    return {group: load_terms(env, cfg[group], OBSERVATION, f"task.observations.{group}", task_yaml(env))
+            for group in GROUPS}
+
+
+def task_values(env, group: str) -> list[torch.Tensor]:
+    """The task's terms of ``group``, each [N, width]."""
+    return [term(env).reshape(env.num_envs, -1) for term in env.task_obs[group]]
 
 
 def policy_layout(env) -> list[tuple[str, int, str]]:
@@ -110,7 +97,7 @@ def policy_obs(env) -> torch.Tensor:
     parts = [env.robot_qpos, env.robot_qvel, env.prev_action, env.palm_pos, env.palm_quat,
              env.keypoints.reshape(n, -1),
              torch.nn.functional.one_hot(env.goal_label, NUM_LABELS).to(env.robot_qpos.dtype)]
-    return torch.cat(parts + [t(env) for t in env.task_obs["policy"]], dim=-1)
+    return torch.cat(parts + task_values(env, "policy"), dim=-1)
 
 
 def cloud_obs(env) -> torch.Tensor:
@@ -131,7 +118,7 @@ def critic_obs(env) -> torch.Tensor:
     t = env.task
     per_obj = torch.cat([t.object_pos, t.object_quat, t.object_linvel, t.object_angvel], dim=-1)
     return torch.cat([per_obj.reshape(env.num_envs, -1), t.fingertip_dist, t.goal_pos]
-                     + [term(env) for term in env.task_obs["critic"]] + [critic_state(env)], dim=-1)
+                     + task_values(env, "critic") + [critic_state(env)], dim=-1)
 
 
 def observation_sizes(env) -> dict[str, int]:

@@ -5,8 +5,8 @@ class instantiated as ``Term(env, **params)``, called as ``term(env)``, with ``r
 ``critic_state() -> Tensor[N, D]``: what the term remembers, which the env appends to the critic's
 observation (:func:`envs.observations.critic_state`). A term's reward can depend on that memory (the
 closest distance so far, whether a bonus was paid), so a critic that does not see it cannot tell two
-worlds apart whose future rewards differ; the env refuses a term with ``reset`` but no
-``critic_state``. A term only one task uses lives in that task's module
+worlds apart whose future rewards differ; the loader (:func:`envs.terms.load_term`) refuses a term
+with ``reset`` but no ``critic_state``. A term only one task uses lives in that task's module
 (cabinet's drawer terms: :mod:`envs.tasks.cabinet`).
 The reward is ``scale * sum_i weight_i * term_i(env)``. Config (``conf/reward/<preset>.yaml``)::
 
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import torch
 
-from envs.terms import resolve
+from envs.terms import REWARD, Term, load_term, task_yaml
 from trackrl.core.errors import ConfigError
 
 
@@ -138,49 +138,44 @@ class LiftBonus(PerWorldTerm):
 
 # ------------------------------------------------------------------ manager
 class RewardManager:
-    """``term_args``: {func: {name: value}} — constructor arguments that a term takes from the code
+    """The weighted sum of the preset's terms, each loaded once by :func:`envs.terms.load_term`.
+
+    ``term_args``: {func: {name: value}} — constructor arguments that a term takes from the code
     that builds the env rather than from the config (the PPO stage's loaded Π_h for its tracking term)."""
 
     def __init__(self, env, cfg: dict, term_args: dict | None = None):
         cfg = dict(cfg or {})
         term_args = term_args or {}
-        terms = {**dict(cfg.get("task_terms") or {}), **dict(cfg.get("terms") or {})}
-        if not terms:
+        task_terms, preset_terms = dict(cfg.get("task_terms") or {}), dict(cfg.get("terms") or {})
+        if not task_terms and not preset_terms:
             raise ConfigError("reward: no terms (reward.terms / reward.task_terms are empty)")
         self.scale = float(cfg["scale"])
-        self.names, self.weights, self.terms = [], [], []
-        for name, spec in terms.items():
-            where = f"reward.terms.{name}"
-            if not isinstance(spec, dict) or "func" not in spec or "weight" not in spec:
-                raise ConfigError(f"{where}: expected {{func: 'module:attr', weight: float, params: {{}}}}")
-            fn = resolve(spec["func"], where)
-            params = {**(spec.get("params") or {}), **term_args.get(spec["func"], {})}
-            try:
-                term = fn(env, **params) if isinstance(fn, type) else fn
-                if not isinstance(fn, type):
-                    fn(env, **params)  # validate the params once, now, with a clear message
-            except TypeError as e:
-                raise ConfigError(f"{where}: bad params {params} for {spec['func']}: {e}") from None
-            self.names.append(name)
-            self.weights.append(float(spec["weight"]))
-            self.terms.append((term, {} if isinstance(fn, type) else params))
+        preset = f"reward={cfg['method']}" if "method" in cfg else "the reward preset"
+        self.reward_terms: list[Term] = []
+        for name, spec in {**task_terms, **preset_terms}.items():   # a preset term overrides a task term
+            key, source = ((f"reward.terms.{name}", preset) if name in preset_terms
+                           else (f"reward.task_terms.{name}", task_yaml(env)))
+            code_params = term_args.get(str(spec.get("func"))) if isinstance(spec, dict) else None
+            self.reward_terms.append(load_term(env, spec, REWARD, key, source, code_params))
+        self.names = [t.name for t in self.reward_terms]
+        self.weights = [t.weight for t in self.reward_terms]
+        self.stateful = [(t.name, t.func) for t in self.reward_terms if t.stateful]   # (name, instance)
         n = env.num_envs
         self.episode_sums = torch.zeros(len(self.names), n, device=env.device)
         self.last_values = torch.zeros(len(self.names), n, device=env.device)
         self.env = env
-        self.stateful = []   # (name, term) of the terms that remember per-world state
-        for name, (term, _) in zip(self.names, self.terms):
-            if hasattr(term, "reset"):
-                if not callable(getattr(term, "critic_state", None)):
-                    raise ConfigError(f"reward.terms.{name}: {type(term).__name__} keeps per-world state "
-                                      "(it has reset) but declares none for the critic (critic_state)")
-                self.stateful.append((name, term))
+
+    @property
+    def terms(self) -> list[tuple]:
+        """[(what each step calls, its params)] in order: how the PPO stage and AMP find their own
+        term instances (``runners.train.find_tracking_term``, ``runners.amp.adversarial_terms``)."""
+        return [(t.func, t.params) for t in self.reward_terms]
 
     def compute(self, valid: torch.Tensor) -> torch.Tensor:
         """The weighted sum for this step; ``valid`` False zeroes a (non-finite) world's reward."""
         total = torch.zeros(self.env.num_envs, device=self.env.device)
-        for i, (w, (term, params)) in enumerate(zip(self.weights, self.terms)):
-            v = term(self.env, **params) * (w * self.scale)
+        for i, term in enumerate(self.reward_terms):
+            v = term(self.env) * (term.weight * self.scale)
             v = torch.where(valid & torch.isfinite(v), v, torch.zeros_like(v))
             self.last_values[i] = v
             total += v
@@ -192,7 +187,6 @@ class RewardManager:
         out = {f"Episode_Reward/{n}": self.episode_sums[i, env_ids].mean()
                for i, n in enumerate(self.names)} if len(env_ids) else {}
         self.episode_sums[:, env_ids] = 0.0
-        for term, _ in self.terms:
-            if hasattr(term, "reset"):
-                term.reset(env_ids)
+        for _, term in self.stateful:
+            term.reset(env_ids)
         return out

@@ -45,7 +45,7 @@ def test_its_terms_reach_the_env():
     env = TrackEnv(compose("env", TASK + ["num_envs=2", "reward=dense"]))
     assert policy_layout(env)[-1] == ("goal", 3, "m, table frame")
     assert torch.equal(env.get_observations()["policy"][:, -3:], env.task.goal_pos)
-    assert [name for name, _, _ in env.terminations] == ["off_table", "lifted"]
+    assert env.terminations.names == ["off_table", "lifted"]
     assert "Episode/fail_lifted" in env._log and "closeness" in env.rewards.names
     env.qpos[0, env.task.qadr[0] + 2] += 0.3          # world 0's brick in the air
     _, _, dones, extras = env.step(torch.zeros(2, env.num_actions))

@@ -30,7 +30,7 @@ def settle(env):
 
 def failures(env) -> dict:
     """{name: bool [N]} of the task's termination terms (its yaml's ``terminations``)."""
-    return {name: held for (name, _, _), held in zip(env.terminations, env._failures())}
+    return dict(zip(env.terminations.names, env.terminations.compute()))
 
 
 def test_registry_lists_the_four_tasks():
@@ -93,7 +93,7 @@ def test_throw_policy_sees_the_bin_and_only_the_cabinet_critic_sees_a_drawer():
     critic = cabinet.get_observations()["critic"]
     memory = critic_state(cabinet).shape[1]
     assert critic.shape[1] == observation_sizes(cabinet)["critic"] == 13 + 8 + 2 + memory
-    assert torch.equal(critic[:, 21:23], cabinet.task.drawer_state) and cabinet.terminations == []
+    assert torch.equal(critic[:, 21:23], cabinet.task.drawer_state) and cabinet.terminations.names == []
 
 
 def test_cabinet_open_beyond_limit_for_ten_steps():
