@@ -3,16 +3,22 @@
 A task is one module defining ``make_task(cfg)`` -> :class:`Task` (the yaml's ``module``: the
 built-in ones are ``envs/tasks/<name>.py``) plus one yaml ``conf/task/<name>.yaml``, which also names
 the task's own observation terms (``observations.policy`` / ``observations.critic``, appended to the
-env's shared groups: :mod:`envs.observations`) and termination terms (``terminations``: failures
-that end an episode, each ``f(env) -> bool [N]``, logged as ``Episode/fail_<name>``). The env calls,
-in order:
+env's shared groups: :mod:`envs.observations`), termination terms (``terminations``: failures
+that end an episode, each ``f(env) -> bool [N]``, logged as ``Episode/fail_<name>``) and the reward
+terms of its ``dense_terms`` / ``task_terms`` sets (:mod:`envs.rewards`), all loaded and checked by
+:mod:`envs.terms`. A term only this task uses lives in its module (``envs.tasks.cabinet:drawer_open``).
+The env calls, in order:
 
 ``build(scene)`` add the task's bodies to the scene spec (the robot is attached already);
 ``bind(env)`` after compiling: look up ids, allocate [N, ...] state tensors on ``env.device``;
 ``reset(env, ids)`` sample the new episode of worlds ``ids`` (object choice, poses, bin ...) by
-    writing into the env's qpos / mocap / per-world model views — only those rows;
+    writing into the env's qpos / mocap / per-world model views — only those rows (draws with
+    :func:`sample_uniform` or ``env.gen``, so a seed replays them);
+``after_reset(env, ids)`` once the env has run kinematics on the reset worlds: what is measured
+    from their new poses (the target's initial COM, the goal) and the derived state;
 ``update(env)`` after each control step: derived state (``object_pos`` ... ``near_goal``) and
-    ``success`` (bool [N]); failures are the yaml's termination terms, time-outs are the env's.
+    ``success`` (bool [N]); failures are the yaml's termination terms (:mod:`envs.terminations`),
+    time-outs are the env's.
 ``critic_state()`` -> [N, D]: what the task remembers of the episode (the hold counter; object
     tasks: the target's initial position, which ``lifted`` is measured from), appended to the
     critic's observation like a stateful reward term's (:func:`envs.observations.critic_state`).
@@ -45,9 +51,12 @@ def _bounds(low: tuple, high: tuple, device: torch.device) -> tuple[torch.Tensor
             torch.tensor(high, dtype=torch.float32, device=device))
 
 
-def _uniform(low, high, shape, gen, device):
-    low, high = _bounds(tuple(low), tuple(high), torch.device(device))
-    return low + (high - low) * torch.rand(*shape, low.numel(), generator=gen, device=device)
+def sample_uniform(env, low, high, shape: tuple) -> torch.Tensor:
+    """[*shape, len(low)] values drawn uniformly in the box ``low``..``high`` (sequences of equal
+    length) from the env's generator ``env.gen`` (seeded by the config's ``seed``): what a task's
+    :meth:`Task.reset` draws an episode's poses and goals with, so that a seed replays them."""
+    low, high = _bounds(tuple(low), tuple(high), torch.device(env.device))
+    return low + (high - low) * torch.rand(*shape, low.numel(), generator=env.gen, device=env.device)
 
 
 class Task:
@@ -82,7 +91,15 @@ class Task:
         self.hold_steps = max(1, int(round(float(self.cfg["hold_seconds"]) / env.control_dt)))
 
     def reset(self, env, ids: torch.Tensor) -> None:
+        """Start a new episode in worlds ``ids``: write their initial state into the env's qpos /
+        mocap / per-world model views (the env resets the robot; kinematics is not run yet)."""
         self.hold[ids] = 0
+
+    def after_reset(self, env, ids: torch.Tensor) -> None:
+        """Called by the env after :meth:`reset` once kinematics of the reset worlds has run (body
+        and site poses, ``env.keypoints``, are those of the new qpos), before the reward terms are
+        reset: record what is measured from the new poses (``target_init_pos``, ``goal_pos``) and
+        refresh the derived state the observations and rewards read. The base task has none."""
 
     def update(self, env) -> None:
         self.hold = torch.where(self.near_goal, self.hold + 1, torch.zeros_like(self.hold))
@@ -144,14 +161,14 @@ class ObjectTask(Task):
         ``cell``-spaced grid over that range plus jitter (several slots, so objects do not overlap)."""
         low, high = self.cfg["spawn_low"], self.cfg["spawn_high"]
         if self.num_objects == 1:
-            return _uniform(low, high, (n, 1), env.gen, env.device)
+            return sample_uniform(env, low, high, (n, 1))
         cell = float(self.cfg["cell"])
         xs = torch.arange(low[0], high[0] + 1e-6, cell, device=env.device)
         ys = torch.arange(low[1], high[1] + 1e-6, cell, device=env.device)
         grid = torch.stack(torch.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
         pick = torch.rand(n, len(grid), generator=env.gen, device=env.device).argsort(1)[:, :self.num_objects]
         jitter = float(self.cfg["jitter"])
-        return grid[pick] + _uniform([-jitter] * 2, [jitter] * 2, (n, self.num_objects), env.gen, env.device)
+        return grid[pick] + sample_uniform(env, [-jitter] * 2, [jitter] * 2, (n, self.num_objects))
 
     def reset(self, env, ids: torch.Tensor) -> None:
         super().reset(env, ids)
@@ -164,7 +181,7 @@ class ObjectTask(Task):
                                   self.base_friction)
         xy = self.sample_xy(env, n)
         yaw_lo, yaw_hi = self.cfg["yaw_range"]
-        yaw = _uniform([yaw_lo], [yaw_hi], (n, self.num_objects), env.gen, env.device)[..., 0]
+        yaw = sample_uniform(env, [yaw_lo], [yaw_hi], (n, self.num_objects))[..., 0]
         for k in range(self.num_objects):
             a = self.qadr[k]
             c, s_ = torch.cos(yaw[:, k]), torch.sin(yaw[:, k])
@@ -177,7 +194,7 @@ class ObjectTask(Task):
         env.goal_label[ids] = self.labels[choice[:, 0]]
 
     def after_reset(self, env, ids: torch.Tensor) -> None:
-        """Called after kinematics of the reset worlds: record the initial COM and the goal."""
+        """Record the target's initial COM and the goal (:meth:`goal_for`) of the reset worlds."""
         com = env.xipos[ids][:, self.body_ids[0]]
         self.target_init_pos[ids] = com
         self.goal_pos[ids] = self.goal_for(env, ids, com)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 
 from envs.tasks import scene
-from envs.tasks.base import ObjectTask, _uniform
+from envs.tasks.base import ObjectTask, sample_uniform
 
 
 class LiftThrow(ObjectTask):
@@ -37,7 +37,7 @@ class LiftThrow(ObjectTask):
 
     def reset(self, env, ids) -> None:
         super().reset(env, ids)
-        xy = _uniform(self.cfg["bin_low"], self.cfg["bin_high"], (len(ids),), env.gen, env.device)
+        xy = sample_uniform(env, self.cfg["bin_low"], self.cfg["bin_high"], (len(ids),))
         self.bin_pos[ids, :2] = xy
         env.mocap_pos[ids, self.mocap] = self.bin_pos[ids]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from envs.tasks.base import ObjectTask, _uniform
+from envs.tasks.base import ObjectTask, sample_uniform
 
 
 class PushBrick(ObjectTask):
@@ -18,8 +18,8 @@ class PushBrick(ObjectTask):
 
     def goal_for(self, env, ids, com):
         goal = com.clone()
-        goal[:, :2] += _uniform(self.cfg["goal_offset_low"], self.cfg["goal_offset_high"], (len(ids),),
-                                env.gen, env.device)
+        goal[:, :2] += sample_uniform(env, self.cfg["goal_offset_low"], self.cfg["goal_offset_high"],
+                                      (len(ids),))
         return goal
 
 
