@@ -18,6 +18,7 @@ from trackrl.predictor import predictor_artifact
 from trackrl.core.stage import compose, to_dict
 
 from test_run import SMALL_PREDICTOR  # tests/ is on sys.path (pytest rootdir mode)
+from test_terms import Forgetful      # a stateful reward term without critic_state
 
 torch.set_num_threads(1)
 N = 2
@@ -74,20 +75,8 @@ def test_episode_time_and_lifted_flag_reach_the_critic(task):
 
 
 def test_a_stateful_term_without_critic_state_is_refused():
-    class Forgetful:
-        def __init__(self, env):
-            self.best = torch.zeros(env.num_envs)
-
-        def __call__(self, env):
-            return torch.zeros(env.num_envs)
-
-        def reset(self, env_ids):
-            self.best[env_ids] = 0.0
-
-    import sys
-    sys.modules[__name__].Forgetful = Forgetful
     cfg = to_dict(compose("env", ["reward=task", f"num_envs={N}"]))
-    cfg["reward"]["terms"]["forgetful"] = {"func": f"{__name__}:Forgetful", "weight": 1.0}
+    cfg["reward"]["terms"]["forgetful"] = {"func": f"{Forgetful.__module__}:Forgetful", "weight": 1.0}
     with pytest.raises(ConfigError, match="forgetful.*critic_state"):
         TrackEnv(cfg)
 
