@@ -1,7 +1,7 @@
 """The reward terms several tasks share, and the reward manager.
 
 A term is a plain function ``f(env, **params) -> Tensor[N]`` or, when it keeps per-world state, a
-class instantiated as ``Term(env, **params)``, called as ``term(env)``, with ``reset(env_ids)`` and
+class built once as ``cls(env, **params)``, called as ``term(env)``, with ``reset(env_ids)`` and
 ``critic_state() -> Tensor[N, D]``: what the term remembers, which the env appends to the critic's
 observation (:func:`envs.observations.critic_state`). A term's reward can depend on that memory (the
 closest distance so far, whether a bonus was paid), so a critic that does not see it cannot tell two
