@@ -317,10 +317,10 @@ CASES = [
          setup=lambda w: truncate(w.one(w.copy_art("cut1"), "human_motion.mcap")),
          check=in_output("unusable, recomputing", "wrote human_motion")),
     Case("truncated predictor artifact", R, C,
-         lambda w: [f"reward.terms.track.params.artifact={w.folder / 'cut_predictor.mcap'}"],
+         lambda w: [f"reward.commands.pi_h.artifact={w.folder / 'cut_predictor.mcap'}"],
          setup=lambda w: (shutil.copy(w.one(w.art, "predictor.mcap"), w.folder / "cut_predictor.mcap"),
                           truncate(w.folder / "cut_predictor.mcap")), names=("truncated",)),
-    Case("missing predictor artifact", R, C, ["reward.terms.track.params.artifact=/nonexistent/p.mcap"],
+    Case("missing predictor artifact", R, C, ["reward.commands.pi_h.artifact=/nonexistent/p.mcap"],
          names=("not found",)),
     # late checks: refused before any work
     Case("unwritable artifacts_dir (run)", R, L, lambda w: [f"artifacts_dir={w.folder / 'a_file' / 'art'}"],

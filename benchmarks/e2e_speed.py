@@ -5,8 +5,8 @@ side by side in one process on one device.
     python benchmarks/e2e_speed.py --device cpu --num-envs 8 --iterations 1 --predictor random-tiny \\
         --variants baseline,graph+prefetch agent.num_steps_per_env=4
 
-Each variant builds the pieces of ``runners.train`` (``build_stage3``: TrackEnv with the tracking
-term, InstrumentedEnv, rsl-rl runner) and runs ``runner.learn``: ``--warmup`` iterations (kernel
+Each variant builds the pieces of ``runners.train`` (``runners.stage3.build_stage3``: TrackEnv with
+its Π_h command, InstrumentedEnv, rsl-rl runner) and runs ``runner.learn``: ``--warmup`` iterations (kernel
 compiles, graph capture, torch.compile), then ``--iterations`` without timers (the end-to-end agent
 steps/s), then ``--iterations`` with timers (the breakdown), then with ``--sync-debug`` (CUDA) one
 rollout under ``torch.cuda.set_sync_debug_mode`` that lists every host sync of the step loop, then
@@ -52,7 +52,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import torch  # noqa: E402
 
 from runners.distributed import RankInfo  # noqa: E402
-from runners.train import build_stage3  # noqa: E402
+from runners.stage3 import build_stage3  # noqa: E402
 from trackrl.core.devices import resolve_device  # noqa: E402
 from trackrl.core.stage import compose, setup_torch, to_dict  # noqa: E402
 
@@ -119,8 +119,8 @@ def instrument(b, timers: Timers) -> None:
     timers.wrap(env, "_launch", lambda graph, fallback: "physics" if fallback == env._physics else None)
     timers.wrap(env, "step", "env_step")
     timers.wrap(b.ienv, "step", "env_wrapper")
-    if b.tracking is not None:
-        timers.wrap(b.tracking.inc, "step", "pi_h")
+    if b.pi_h is not None:
+        timers.wrap(b.pi_h.decoder, "step", "pi_h")
     timers.wrap(runner.alg, "act", "policy")
     timers.wrap(runner.alg, "process_env_step", "storage")
     timers.wrap(runner.logger, "process_env_step", "storage_log")
@@ -237,10 +237,10 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
         "share": {k: v / timed_wall for k, v in parts_s.items()},
         "env_steps_per_s": [r.get("env_steps_per_s") for r in curves[w:w + n]],
         "losses": [r["loss"] for r in curves], "mean_returns": [r.get("mean_return") for r in curves],
-        "pi_h_graphed": bool(b.tracking is not None and b.tracking.inc.graphed),
+        "pi_h_graphed": bool(b.pi_h is not None and b.pi_h.decoder.graphed),
         "sync_sites": debug, "profile": state["profile"],
     }
-    if graph_check and b.tracking is not None and b.tracking.inc.cuda_graph:
+    if graph_check and b.pi_h is not None and b.pi_h.decoder.cuda_graph:
         result["graph_check"] = check_pi_h_graph(str(b.predictor.path), b.env.num_envs,
                                                  int(b.env.object_clouds.shape[1]), device)
     close = getattr(b.env, "close", None)

@@ -26,7 +26,7 @@ OPTIONS = {
     "baseline": ["speed.per_step_checks=true"],
     "graph": ["speed.pi_h_graph=true"],
     "prefetch": ["speed.pi_h_prefetch=true"],
-    "fp32pi": ["reward.terms.track.params.dtype=float32"],
+    "fp32pi": ["reward.commands.pi_h.dtype=float32"],
     "bf16": ["++agent.algorithm.use_mixed_precision=true"],
     "fp32": ["++agent.algorithm.use_mixed_precision=false"],
     "fused": ["speed.fused_adam=true"],
@@ -56,7 +56,7 @@ def variant_overrides(variant: str) -> list[str]:
 
 
 def predictor_overrides(spec: str, workdir: Path) -> tuple[list[str], str]:
-    """Hydra overrides that give the tracking term the predictor ``spec``; and its description."""
+    """Hydra overrides that give the Π_h command the predictor ``spec``; and its description."""
     presets = sorted(f.stem for f in (CONF_DIR / "predictor").glob("*.yaml"))
     preset = spec[len("random-"):] if spec.startswith("random-") else spec
     if not Path(spec).is_file() and preset not in presets:
@@ -71,7 +71,7 @@ def predictor_overrides(spec: str, workdir: Path) -> tuple[list[str], str]:
         with ArtifactWriter(path, stage=STAGE, schema_version=SCHEMA_VERSION, config={"random": preset}) as w:
             w.attach_torch("model.pt", {"model_config": model.cfg.to_dict(), "state_dict": model.state_dict()})
         n = sum(p.numel() for p in model.parameters())
-        return [f"reward.terms.track.params.artifact={path}"], f"{preset} preset, random weights ({n / 1e6:.2f} M)"
+        return [f"reward.commands.pi_h.artifact={path}"], f"{preset} preset, random weights ({n / 1e6:.2f} M)"
     if Path(spec).is_file():
-        return [f"reward.terms.track.params.artifact={Path(spec).resolve()}"], spec
+        return [f"reward.commands.pi_h.artifact={Path(spec).resolve()}"], spec
     return [f"predictor={spec}"], f"{spec} preset (stage-2 cache)"

@@ -93,7 +93,7 @@ if rows:
     open(os.path.join(sweep, "chosen.txt"), "w").write(rows[0][2])
 PY
 if [ -s "$res/sweep/chosen.txt" ]; then
-    ppo ours reward.terms.track.params.artifact="$(cat "$res/sweep/chosen.txt")"
+    ppo ours reward.commands.pi_h.artifact="$(cat "$res/sweep/chosen.txt")"
 else
     log "stage 2 produced no predictor: no reward=ours run"
 fi

@@ -52,11 +52,10 @@ def run_overrides(reward: str, args, out: Path) -> list[str]:
 
 
 def needs_predictor(reward: str, overrides: list[str]) -> bool:
-    from runners.train import tracking_terms
+    from runners.stage3 import needs_pi_h
     from trackrl.core.stage import compose, to_dict
 
-    r = to_dict(compose("run", [f"reward={reward}", *overrides]))["reward"]
-    return bool(tracking_terms(r))
+    return needs_pi_h(to_dict(compose("run", [f"reward={reward}", *overrides]))["reward"])
 
 
 def curves_of(run_dir: Path) -> list[dict]:

@@ -1,5 +1,6 @@
 # TrackEnv (envs/env.py): task x robot x sim x reward preset. `python benchmarks/env_speed.py` and
-# tests compose this; the PPO stage composes it into its own config.
+# tests compose this; conf/run.yaml (the PPO stage) includes it in its defaults. A reward preset that
+# names commands (reward=ours: Π_h) needs the stage-3 assembly to hand them over (runners/stage3.py).
 defaults:
   - task: grasp_lift
   - robot: allegro

@@ -5,27 +5,24 @@
 #   python -m trackrl.run hydra.run.dir=<run folder>       # continue a stopped run (resume: auto), same config
 #   python -m trackrl.run -m reward=ours,dense,task seed=0,1,2       # one folder per job
 #   python -m trackrl.run scale=demo video=true video_interval=10    # + training videos (mp4, TensorBoard)
+# The env's config is conf/env.yaml (task, robot, sim, reward, num_envs, seed, episode_length): composed
+# here as it is, with reward=ours and device=auto; TrackEnv reads those keys from this config.
 # The source/preprocess/predictor groups are the ones of conf/predictor_train.yaml: the same cache
 # keys find (or build) the same stage-1/2 artifacts.
 defaults:
+  - env                  # conf/env.yaml: the env's groups and keys
   - paths: default       # artifacts_dir (conf/paths/default.yaml)
   - source: synthetic
   - preprocess: default
   - predictor: paper
-  - task: grasp_lift
-  - robot: allegro
-  - sim: default
-  - reward: ours
   - agent: ppo
   - speed: default
   - render: default      # offscreen rendering of the training videos (conf/render/default.yaml)
   - _self_
   - scale: null          # demo | gpu: size presets (override the values below)
+  - override reward: ours   # (Hydra: overrides of the included env config come last)
 
 device: auto             # auto (cuda if available, else cpu) | cpu | cuda | cuda:N — env (warp), PPO and Π_h (and stage 2 if it must train)
-seed: 0
-num_envs: 64
-episode_length: 600      # control steps (30 s at 20 Hz)
 resume: auto             # auto: continue this config's newest model_<it>.pt in the run folder, skip a finished run
                          # (a requeued Slurm job, a relaunched sweep); true: continue the newest checkpoint whatever
                          # its config; false: start at iteration 0 (runners/resume.py)

@@ -3,20 +3,27 @@
 Stage boundary (what rsl-rl and the PPO stage use)::
 
     env = TrackEnv(cfg)            # cfg: composed conf/env.yaml (task, robot, sim, reward, num_envs,
-                                   #      device, seed); or make_env(overrides=["task=cabinet", ...])
-    obs = env.get_observations()   # TensorDict {policy [N,Dp], cloud [N,O*P*3], critic [N,Dc]}
+                                   #      device, seed, episode_length; a config holding more keys, as the
+                                   #      run's, is read the same); or make_env(overrides=["task=cabinet", ...])
+    env = TrackEnv(cfg, commands={"pi_h": ...})   # the commands the preset names (reward.commands):
+                                   #      envs/commands.py (reward=ours: Π_h, handed over by runners/stage3.py)
+    obs = env.get_observations()   # TensorDict {policy [N,Dp], cloud [N,O*P*3], critic [N,Dc]} (+ history
+                                   #      groups of reward.observations, e.g. fingertip_window)
     obs, rew, dones, extras = env.step(actions)   # actions [N, num_actions] in [-1, 1]
         rew [N] float, dones [N] bool (terminated | timed out | non-finite reset),
         extras["time_outs"] [N] bool (episode-length ends: bootstrapped by PPO),
-        extras["log"] {str: scalar tensor} (success rate, the task's failure reasons, reward terms).
+        extras["log"] {str: scalar tensor} (success rate, the task's failure reasons, reward terms,
+        commands' metrics), with history groups extras["final_obs"] and extras["nonfinite"]
+        (envs/observations.py).
     attributes: num_envs, num_actions, max_episode_length, episode_length_buf [N] long, device, cfg,
         keypoints [N,5,3] (the robot's fingertips in the human layout thumb..little), keypoint_rewarded
-        [5] bool, object_clouds [N,O,P,3], object_mask [N,O], goal_label [N] long, task (its state:
-        envs/tasks/base.py), on_reset(fn(env_ids)) to register per-world reset callbacks.
+        [5] bool (keypoint_rewarded_ids: its indices), object_clouds [N,O,P,3], object_mask [N,O],
+        goal_label [N] long, task (its state: envs/tasks/base.py), command_manager (envs/commands.py),
+        on_reset(fn(env_ids)) to register per-world reset callbacks.
     An episode ends on the task's success, on one of its termination terms (its yaml's
     ``terminations``, logged as ``Episode/fail_<name>``), on a time-out or a non-finite world.
 
-Observation groups: :mod:`envs.observations`. Rewards: :mod:`envs.rewards`.
+Observation groups: :mod:`envs.observations`. Rewards: :mod:`envs.rewards`. Commands: :mod:`envs.commands`.
 
 Physics: ``sim.decimation`` mujoco-warp steps per control step and a kinematics pass (so body and
 site poses are those of the new qpos), captured in one warp graph (``wp.ScopedCapture``; CPU and
@@ -39,6 +46,7 @@ import warp as wp
 from rsl_rl.env import VecEnv
 
 from envs import observations, physics
+from envs.commands import CommandManager
 from envs.memory import check_physics_memory
 from envs.pregrasp import PregraspStarts
 from envs.rewards import RewardManager
@@ -72,9 +80,9 @@ def _warp_device(device: str) -> str:
 
 
 class TrackEnv(VecEnv):
-    def __init__(self, cfg, term_args: dict | None = None):
-        """``cfg``: the composed env config; ``term_args``: reward terms' arguments from code
-        (:class:`envs.rewards.RewardManager`)."""
+    def __init__(self, cfg, commands: dict | None = None):
+        """``cfg``: the composed env config; ``commands``: {name: factory(env)} of the commands that
+        ``reward.commands`` names (:mod:`envs.commands`)."""
         self.cfg = to_dict(cfg)
         c = self.cfg
         for key in ("task", "robot", "sim", "reward"):
@@ -124,7 +132,10 @@ class TrackEnv(VecEnv):
         self.terminations = plain_terms(self, c["task"]["terminations"], "task.terminations")
         self._log = {f"Episode/{k}": torch.tensor(0.0, device=self.device) for k in
                      ["success"] + [f"fail_{name}" for name, _, _ in self.terminations] + ["fail_timeout", "length"]}
-        self.rewards = RewardManager(self, c["reward"], term_args)
+        # the reward preset's commands and history groups, then its terms (which may read both)
+        self.command_manager = CommandManager(self, c["reward"].get("commands"), commands)
+        self.history_groups = observations.bind_history_groups(self, c["reward"].get("observations"))
+        self.rewards = RewardManager(self, c["reward"])
         self._log.update({f"Episode_Reward/{n}": torch.tensor(0.0, device=self.device)
                           for n in self.rewards.names})
 
@@ -197,6 +208,7 @@ class TrackEnv(VecEnv):
         self.site_ids = ids(r.keypoint_sites, lambda n: m.site(n).id)
         self.kp_weights = torch.as_tensor(r.keypoint_matrix(), dtype=torch.float32, device=dev)
         self.keypoint_rewarded = torch.tensor(r.rewarded, dtype=torch.bool, device=dev)
+        self.keypoint_rewarded_ids = self.keypoint_rewarded.nonzero().flatten()   # a bool mask index syncs
         self.home_qpos = torch.as_tensor(m.qpos0, dtype=torch.float32, device=dev).clone()
         for j, v in r.home_qpos.items():
             self.home_qpos[m.joint(j).qposadr[0]] = v
@@ -326,6 +338,9 @@ class TrackEnv(VecEnv):
         self.task.after_reset(self, ids)
         if hasattr(self, "rewards"):
             self._log.update(self.rewards.reset(ids))
+            self.command_manager.reset(ids)
+            for history in self.history_groups.values():
+                history.reset(ids)
         for fn in self._callbacks:
             fn(ids)
 
@@ -334,6 +349,7 @@ class TrackEnv(VecEnv):
         return observations.compute_observations(self)
 
     def step(self, actions: torch.Tensor):
+        self.command_manager.prefetch()   # a command's work for this step may overlap the physics
         a = torch.nan_to_num(actions.to(self.device, torch.float32), 0.0).clamp(-1.0, 1.0)
         ctrl = self.robot.action_to_ctrl(a, self.arm_target, dt=self.control_dt)
         self.arm_target = ctrl[:, : self.n_arm]
@@ -344,7 +360,11 @@ class TrackEnv(VecEnv):
         bad = self._bad_worlds()
         self._update_keypoints()
         self.task.update(self)
+        for history in self.history_groups.values():
+            history.push()
         rew = self.rewards.compute(~bad)
+        self.command_manager.step()       # after the reward, before the resets (envs/commands.py)
+        final_obs = {name: h.observation() for name, h in self.history_groups.items()}
         time_out = self.episode_length_buf >= self.max_episode_length
         failed = self._failures()
         terminated = self.task.success | failed.any(0) | bad
@@ -359,7 +379,10 @@ class TrackEnv(VecEnv):
         self._reset(ids)  # also fills the ended episodes' Episode_Reward/* sums into self._log
         if ended:
             log.update(self._log)
+        log.update(self.command_manager.log)
         extras = {"time_outs": time_out & ~terminated, "log": log}
+        if final_obs:   # the history groups before this step's resets (envs/observations.py)
+            extras["final_obs"], extras["nonfinite"] = final_obs, bad
         return self.get_observations(), rew, dones, extras
 
     def _step_metrics(self) -> dict[str, torch.Tensor]:

@@ -1,6 +1,7 @@
 """Observation groups of :class:`envs.env.TrackEnv` (the env's stage boundary for rsl-rl).
 
-rsl-rl concatenates each group into one flat [N, D] tensor, so there are three keys:
+rsl-rl concatenates each group into one flat [N, D] tensor, so there are three keys (and the
+history groups a reward preset asks for, below):
 
 ``policy`` [N, Dp] — what the actor sees besides the clouds, in this order:
     robot joint positions (arm then hand joints, rad)        n_q = len(arm_joints + hand_joints)
@@ -29,12 +30,18 @@ rsl-rl concatenates each group into one flat [N, D] tensor, so there are three k
     velocity, 2)
     then what the reward remembers (:func:`critic_state`): the episode time log(1 + t/10) (t in
     control steps), the lifted flag, the task's ``critic_state()`` (hold fraction; object tasks: the
-    target's initial COM) and every stateful reward term's ``critic_state()`` in the preset's order
-    (dense: closest fingertip distances so far, lift bonus paid, closest goal distance so far;
-    ours: Π_h's prediction for the next step relative to the fingertips now, which r_track will be
-    measured against)
-    Dc = 13 O + 8 + the task terms' widths + 2 + the task's and terms' state widths.  (The PPO stage
-    feeds the critic ``[policy, critic]`` and the cloud.)
+    target's initial COM), every stateful reward term's ``critic_state()`` in the preset's order
+    (dense: closest fingertip distances so far, lift bonus paid, closest goal distance so far), every
+    command's (:mod:`envs.commands`; ours: Π_h's prediction for the next step relative to the
+    fingertips now, which r_track will be measured against) and every history group's (amp: the
+    fingertip window's older steps, which the next style reward reads)
+    Dc = 13 O + 8 + the task terms' widths + 2 + the task's, terms', commands' and histories' state
+    widths.  (The PPO stage feeds the critic ``[policy, cloud, critic]``.)
+History groups (``reward.observations``, for the algorithm; reward=amp): ``fingertip_window``
+    [N, W R 3] — :class:`FingertipWindow`, the rewarded fingertips of the last W control steps. The
+    env's ``step`` also returns each history group as it was before the step's resets, in
+    ``extras["final_obs"]`` (the window a world's episode ended with), and ``extras["nonfinite"]``
+    [N] bool, the worlds reset for a non-finite state (reward 0).
     Why: a reward that pays against per-episode memory (records, one-time bonuses, hold counters)
     makes the return depend on that memory; a critic blind to it averages over it, its value then
     rises with the distance to the object (far states early in an episode still have approach reward
@@ -94,6 +101,59 @@ def bind_task_terms(env, cfg: dict) -> dict[str, list[TaskTerm]]:
     return out
 
 
+class FingertipWindow:
+    """History group ``fingertip_window`` [N, W R 3]: the R rewarded fingertips (``env.keypoints``, m,
+    table frame; NaN scrubbed) of the last W = ``steps`` control steps, oldest first, flattened
+    (step, fingertip, xyz). A world's window starts filled with its reset fingertips, so right after a
+    reset it repeats the first frame. AMP's discriminator reads it (runners/amp.py)."""
+
+    def __init__(self, env, steps: int):
+        if int(steps) < 2:
+            raise ConfigError(f"reward.observations.fingertip_window.steps={steps}: a window of motion needs at "
+                              f"least 2 steps")
+        self.env, self.steps = env, int(steps)
+        self.slots = env.keypoint_rewarded_ids
+        self.buf = env.keypoints[:, None].repeat(1, self.steps, 1, 1)[:, :, self.slots].clone()   # [N, W, R, 3]
+
+    def push(self) -> None:
+        """Append the fingertips now (after the physics step, before its resets)."""
+        tips = torch.nan_to_num(self.env.keypoints[:, self.slots], 0.0, 0.0, 0.0)
+        self.buf = torch.cat([self.buf[:, 1:], tips[:, None]], dim=1)
+
+    def reset(self, env_ids: torch.Tensor) -> None:
+        """Fill the windows of reset worlds with their reset fingertips (out of place: the window
+        before the reset stays what ``extras["final_obs"]`` returned)."""
+        env_ids = torch.as_tensor(env_ids, device=self.env.device, dtype=torch.long)
+        if env_ids.numel():
+            buf = self.buf.clone()
+            buf[env_ids] = self.env.keypoints[env_ids][:, None, self.slots]
+            self.buf = buf
+
+    def observation(self) -> torch.Tensor:
+        return self.buf.reshape(self.env.num_envs, -1)
+
+    def critic_state(self) -> torch.Tensor:
+        """[N, (W-2) R 3]: the steps the next window keeps, relative to the newest (the fingertips now,
+        in the policy group) — the next window is these, the newest and the next fingertips."""
+        return (self.buf[:, 1:-1] - self.buf[:, -1:]).reshape(self.env.num_envs, -1)
+
+
+HISTORY_GROUPS = {"fingertip_window": FingertipWindow}
+
+
+def bind_history_groups(env, cfg: dict | None) -> dict:
+    """The preset's ``reward.observations`` ({group: {params}}) -> {group: history}."""
+    out = {}
+    for name, params in (cfg or {}).items():
+        if name not in HISTORY_GROUPS:
+            raise ConfigError(f"reward.observations.{name}: unknown observation group (known: {sorted(HISTORY_GROUPS)})")
+        try:
+            out[name] = HISTORY_GROUPS[name](env, **dict(params or {}))
+        except TypeError as e:
+            raise ConfigError(f"reward.observations.{name}: bad params {params}: {e}") from None
+    return out
+
+
 def policy_layout(env) -> list[tuple[str, int, str]]:
     """The ``policy`` group's slices in order: (name, width, unit) — the one definition that
     :func:`policy_obs`, :func:`observation_sizes` and the ONNX metadata (runners/export.py) share."""
@@ -124,6 +184,8 @@ def critic_state(env) -> torch.Tensor:
     time = torch.log1p(env.episode_length_buf.float() / 10.0)[:, None]
     parts = [time, t.lifted.float()[:, None], t.critic_state()]
     parts += [term.critic_state() for _, term in env.rewards.stateful]
+    parts += env.command_manager.critic_state()
+    parts += [history.critic_state() for history in env.history_groups.values()]
     return torch.cat(parts, dim=-1)
 
 
@@ -137,11 +199,13 @@ def critic_obs(env) -> torch.Tensor:
 def observation_sizes(env) -> dict[str, int]:
     o, p = env.object_clouds.shape[1:3]
     return {"policy": sum(w for _, w, _ in policy_layout(env)), "cloud": o * p * 3,
-            "critic": 13 * o + 8 + sum(t.width for t in env.task_obs["critic"]) + critic_state(env).shape[1]}
+            "critic": 13 * o + 8 + sum(t.width for t in env.task_obs["critic"]) + critic_state(env).shape[1],
+            **{name: h.observation().shape[1] for name, h in env.history_groups.items()}}
 
 
 def compute_observations(env) -> TensorDict:
-    obs = {"policy": policy_obs(env), "cloud": cloud_obs(env), "critic": critic_obs(env)}
+    obs = {"policy": policy_obs(env), "cloud": cloud_obs(env), "critic": critic_obs(env),
+           **{name: h.observation() for name, h in env.history_groups.items()}}
     # a world that just went non-finite is reset before this, but never let a NaN reach the learner
     obs = {k: torch.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0) for k, v in obs.items()}
     return TensorDict(obs, batch_size=[env.num_envs], device=env.device)

@@ -6,16 +6,19 @@ class instantiated as ``Term(env, **params)``, called as ``term(env)``, with ``r
 observation (:func:`envs.observations.critic_state`). A term's reward can depend on that memory (the
 closest distance so far, whether a bonus was paid), so a critic that does not see it cannot tell two
 worlds apart whose future rewards differ; the env refuses a term with ``reset`` but no ``critic_state``.
-The reward is ``scale * sum_i weight_i * term_i(env)``. Config (``conf/reward/<preset>.yaml``)::
+The reward is ``scale * (sum_terms weight_i * term_i(env) + task_weight * sum_task_terms weight_j * term_j(env))``.
+Config (``conf/reward/<preset>.yaml``)::
 
     reward:
       scale: 1.0
+      task_weight: 1.0                    # λ: the task_terms group's weight (optional, 1 if absent)
       task_terms: ${task.dense_terms}     # the task's own terms (its yaml defines dense/task sets)
       terms:                              # preset-wide terms; a name here overrides task_terms
         energy_arm: {func: envs.rewards:joint_speed_l1, weight: -0.003, params: {part: arm}}
 
-``func`` is "module:attr" (any importable term: the PPO stage adds its tracking term this way).
-Terms read the task state documented in :mod:`envs.tasks.base` (``env.task.lifted`` ...).
+``func`` is "module:attr" (any importable term). Terms read the task state documented in
+:mod:`envs.tasks.base` (``env.task.lifted`` ...) and the env's commands (:mod:`envs.commands`: r_track,
+:func:`track`, reads Π_h's prediction).
 ``extras["log"]["Episode_Reward/<name>"]``: mean over the episodes that ended of each weighted
 term's episode sum.
 """
@@ -50,6 +53,30 @@ def handle_grasp(env, radius: float = 0.05) -> torch.Tensor:
     """Fraction of the rewarded fingertips within ``radius`` of the target (cabinet: the handle)."""
     close = (env.task.fingertip_dist < radius) & env.keypoint_rewarded
     return close.float().sum(-1) / env.keypoint_rewarded.float().sum()
+
+
+NORMS = ("l2sq", "l1mean")
+
+
+def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: torch.Tensor,
+                   norm: str) -> torch.Tensor:
+    """Per-world distance [N] between predicted and robot keypoints [N, K, 3] over the rewarded slots
+    (``rewarded``: a [K] bool mask, or the slots' indices — no host sync on a GPU)."""
+    diff = (prediction - keypoints)[:, rewarded]                       # [N, R, 3]
+    if norm == "l2sq":
+        return diff.square().sum(dim=(1, 2))
+    if norm == "l1mean":
+        return diff.abs().mean(dim=(1, 2))
+    raise ConfigError(f"reward.terms.track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
+
+
+def track(env, command: str = "pi_h", norm: str = "l2sq") -> torch.Tensor:
+    """The paper's tracking reward r_track (Eq. 2) of the step t -> t+1, over the rewarded fingertips:
+    -‖k̂ʰ_{t+1} - kʳ_{t+1}‖² (``l2sq``, paper) or -mean |k̂ʰ_{t+1} - kʳ_{t+1}| (``l1mean``, released code).
+    k̂ʰ_{t+1} is the command ``command`` (:class:`envs.commands.PredictedKeypoints`: Π_h's prediction
+    from the history up to t), kʳ_{t+1} the fingertips after the step (``env.keypoints``)."""
+    prediction = env.command_manager.get_command(command).to(env.keypoints.dtype)
+    return -tracking_error(prediction, env.keypoints, env.keypoint_rewarded_ids, norm)
 
 
 def reach(env, sigma: float = 0.1) -> torch.Tensor:
@@ -158,23 +185,25 @@ class OpeningProgress(_PerWorld):
 
 # ------------------------------------------------------------------ manager
 class RewardManager:
-    """``term_args``: {func: {name: value}} — constructor arguments that a term takes from the code
-    that builds the env rather than from the config (the PPO stage's loaded Π_h for its tracking term)."""
+    """The weighted sum of the preset's terms (module docstring); ``weights`` hold each term's weight
+    times its group's (λ = ``task_weight`` for the task terms, 1 for ``terms``)."""
 
-    def __init__(self, env, cfg: dict, term_args: dict | None = None):
+    def __init__(self, env, cfg: dict):
         cfg = dict(cfg or {})
-        term_args = term_args or {}
-        terms = {**dict(cfg.get("task_terms") or {}), **dict(cfg.get("terms") or {})}
+        task_weight = float(cfg.get("task_weight", 1.0))
+        # name -> (spec, group weight); a name in `terms` overrides the task's term of that name
+        terms = {name: (spec, task_weight) for name, spec in dict(cfg.get("task_terms") or {}).items()}
+        terms.update({name: (spec, 1.0) for name, spec in dict(cfg.get("terms") or {}).items()})
         if not terms:
             raise ConfigError("reward: no terms (reward.terms / reward.task_terms are empty)")
         self.scale = float(cfg["scale"])
         self.names, self.weights, self.terms = [], [], []
-        for name, spec in terms.items():
+        for name, (spec, group_weight) in terms.items():
             where = f"reward.terms.{name}"
             if not isinstance(spec, dict) or "func" not in spec or "weight" not in spec:
                 raise ConfigError(f"{where}: expected {{func: 'module:attr', weight: float, params: {{}}}}")
             fn = resolve(spec["func"], where)
-            params = {**(spec.get("params") or {}), **term_args.get(spec["func"], {})}
+            params = dict(spec.get("params") or {})
             try:
                 term = fn(env, **params) if isinstance(fn, type) else fn
                 if not isinstance(fn, type):
@@ -182,7 +211,7 @@ class RewardManager:
             except TypeError as e:
                 raise ConfigError(f"{where}: bad params {params} for {spec['func']}: {e}") from None
             self.names.append(name)
-            self.weights.append(float(spec["weight"]))
+            self.weights.append(float(spec["weight"]) * group_weight)
             self.terms.append((term, {} if isinstance(fn, type) else params))
         n = env.num_envs
         self.episode_sums = torch.zeros(len(self.names), n, device=env.device)

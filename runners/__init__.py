@@ -3,7 +3,7 @@
 Public API::
 
     from runners.train import train, RunResult       # train(cfg, run_dir) -> RunResult (python -m trackrl.run)
-    runners.tracking:TrackingReward                   # reward term r_track (conf/reward/ours.yaml)
+    runners.stage3: build_stage3, build_env           # the assembly: Π_h handed to TrackEnv, env, runner
     runners.models:PointNetMLPModel                   # rsl-rl model: PointNet(cloud) + MLP (conf/agent/ppo.yaml)
     runners.ppo:CappedLrPPO                           # rsl-rl PPO with the per-robot max learning rate
     runners.runner: TrackrlRunner, InstrumentedEnv    # OnPolicyRunner + curves/resume; env timing wrapper

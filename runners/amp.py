@@ -2,7 +2,7 @@
 
 A discriminator D tells windows of *human* fingertip motion (stage-1 ``human_motion.mcap``,
 ``motion.npz`` ``fingertips``) from windows of the robot's mapped fingertips (``env.keypoints``) in
-policy rollouts; the policy gets a style reward for fooling it, added to the task reward
+policy rollouts; the policy gets a style reward for fooling it, added to the env's task reward
 (``reward=amp``: sparse task terms; ``reward=amp_dense``: dense terms, the supplement's AMP-dense row).
 
 LSGAN form (Peng et al. 2021, docs/reference.md §3)::
@@ -12,7 +12,7 @@ LSGAN form (Peng et al. 2021, docs/reference.md §3)::
 
 D is an MLP [1024, 512] ReLU with Adam + L2 weight decay 1e-4 (its own optimiser), gp = 10.
 
-Samples. A sample is a window of ``window`` consecutive control steps of the rewarded fingertips
+Samples. A sample is a window of W consecutive control steps of the rewarded fingertips
 (``env.keypoint_rewarded``: the Allegro's synthesised ring slot is not a real fingertip, it would
 give D a free tell), made *relative*: minus the fingertip centroid of the window's first frame, so D
 sees the hand's motion and shape, not where on the table it happens (human and robot scenes place
@@ -21,15 +21,19 @@ Human windows never cross a sequence boundary; a window that would start before 
 repeats the first frame, exactly as a robot window does right after a reset (each world's window is
 filled with its reset keypoints), so episode starts look alike on both sides.
 
-Plumbing (rsl-rl's PPO is not copied):
+Plumbing (rsl-rl's PPO is not copied; the style reward enters as rsl-rl adds RND's intrinsic reward):
 
-* :class:`AdversarialReward` — a reward-manager term (``{func: runners.amp:AdversarialReward}``).
-  It owns D, keeps each world's window (reset per world via ``reset(env_ids)``), returns r_sty each
-  step and records the policy samples of the rollout.
-* :class:`AMPPPO` — ``CappedLrPPO`` whose ``update()`` runs rsl-rl's PPO update, then trains D once
-  per iteration on the rollout's samples plus a FIFO replay buffer of older policy samples (AMP's
-  replay), against fresh human windows; D's state is saved in the checkpoints. ``reward=amp`` selects
-  it through ``reward.algorithm`` (merged over ``agent.algorithm`` by ``runners/train.py``).
+* The env keeps the robot's windows: the history group ``fingertip_window``
+  (:class:`envs.observations.FingertipWindow`, W = ``reward.observations.fingertip_window.steps``),
+  whose older steps the critic sees; ``env.step`` returns each world's window *before* the step's
+  resets in ``extras["final_obs"]`` (the window an ended episode's last step was rewarded on).
+* :class:`AMPPPO` — ``CappedLrPPO`` whose ``process_env_step`` adds ``style_weight`` × r_sty of those
+  windows to the env's reward before rsl-rl's PPO stores the transition (zero in worlds the env reset
+  for a non-finite state, ``extras["nonfinite"]``), and whose ``update()`` runs rsl-rl's PPO update,
+  then trains D (:class:`StyleDiscriminator`) once per iteration on the rollout's windows plus a FIFO
+  replay buffer of older policy samples (AMP's replay), against fresh human windows; D's state is
+  saved in the checkpoints. ``reward=amp`` selects it through ``reward.algorithm`` (merged over
+  ``agent.algorithm`` by ``runners/stage3.py``); ``reward.algorithm.amp_cfg`` holds D's settings.
 """
 
 from __future__ import annotations
@@ -87,7 +91,7 @@ class HumanWindows:
         if split is not None:
             keep &= split == 0
         if not keep.any():
-            raise ConfigError(f"{where}.window={window}: longer than every (train) human sequence "
+            raise ConfigError(f"{where}={window}: longer than every (train) human sequence "
                               f"(longest {int(lengths.max()) if len(lengths) else 0} steps); use a shorter "
                               f"window")
         starts, ends = seq_start[:-1][keep], seq_start[1:][keep]
@@ -121,77 +125,56 @@ def load_human_fingertips(human_motion) -> dict:
     return art, art.arrays(schema.MOTION_ATTACHMENT)
 
 
-class AdversarialReward:
-    """Reward term: r_sty of each world's current fingertip window (see module docstring).
+WINDOW = "fingertip_window"   # the env's history group of the robot's windows (envs/observations.py)
+WINDOW_KEY = f"reward.observations.{WINDOW}.steps"
 
-    params: ``human_motion`` (stage-1 config {source, preprocess, artifacts_dir} or an artifact path),
-    ``window``, ``hidden``, ``lr``, ``weight_decay``, ``gp``, ``feature_scale``, ``replay_size``,
-    ``batch_size``, ``epochs``, ``seed``.
+
+class StyleDiscriminator:
+    """D, its optimiser, the replay of policy samples and the human windows (see module docstring).
+
+    ``slots`` [5] bool: the rewarded fingertips; ``window``: W. The rest is ``reward.algorithm.amp_cfg``:
+    ``human_motion`` (stage-1 config {source, preprocess, artifacts_dir} or an artifact path), ``hidden``,
+    ``lr``, ``weight_decay``, ``gp``, ``feature_scale``, ``replay_size``, ``batch_size``, ``epochs``, ``seed``.
     """
 
-    def __init__(self, env, human_motion=None, window: int = 4, hidden=(1024, 512), lr: float = 1e-4,
-                 weight_decay: float = 1e-4, gp: float = 10.0, feature_scale: float = 10.0,
+    def __init__(self, slots: torch.Tensor, window: int, device, human_motion=None, hidden=(1024, 512),
+                 lr: float = 1e-4, weight_decay: float = 1e-4, gp: float = 10.0, feature_scale: float = 10.0,
                  replay_size: int = 100_000, batch_size: int = 4096, epochs: int = 1, seed: int = 0,
                  motion: dict | None = None) -> None:
-        where = "reward.terms.amp.params"
-        if int(window) < 2:
-            raise ConfigError(f"{where}.window={window}: need at least 2 steps (motion, not poses)")
-        self.env, self.device = env, torch.device(env.device)
+        self.device = torch.device(device)
         self.window, self.scale, self.gp = int(window), float(feature_scale), float(gp)
         self.batch_size, self.epochs = int(batch_size), int(epochs)
-        self.slots = torch.as_tensor(env.keypoint_rewarded, dtype=torch.bool, device=self.device)
+        self.slots = torch.as_tensor(slots, dtype=torch.bool, device=self.device)
         self.upstream = {}
         if motion is None:
             if human_motion is None:
-                raise ConfigError(f"{where}.human_motion: no stage-1 config or artifact path given")
+                raise ConfigError("reward.algorithm.amp_cfg.human_motion: no stage-1 config or artifact path given")
             art, motion = load_human_fingertips(human_motion)
             self.upstream = {"human_motion": art.digest}
         self.gen = torch.Generator(device=self.device)
         self.gen.manual_seed(int(seed))
         self.human = HumanWindows(motion["fingertips"], motion["seq_start"], self.window, self.slots,
-                                  self.device, where, motion.get("seq_split"))
-        k = int(self.slots.sum())
+                                  self.device, WINDOW_KEY, motion.get("seq_split"))
+        self.num_slots = int(self.slots.sum())
         with torch.random.fork_rng(devices=[]):  # D's init from `seed`, the global RNG untouched
             torch.manual_seed(int(seed))
-            self.disc = make_discriminator(self.window * k * 3, hidden).to(self.device)
+            self.disc = make_discriminator(self.window * self.num_slots * 3, hidden).to(self.device)
         self.optimizer = torch.optim.Adam(self.disc.parameters(), lr=float(lr), weight_decay=float(weight_decay))
-        self.replay = torch.zeros(int(replay_size), self.window * k * 3, device=self.device)
+        self.replay = torch.zeros(int(replay_size), self.window * self.num_slots * 3, device=self.device)
         self.replay_count = 0
-        self.buf = env.keypoints[:, None].repeat(1, self.window, 1, 1)[:, :, self.slots].clone()
         self.rollout: list[torch.Tensor] = []
-        self.log: dict[str, torch.Tensor] = {}
-
-    # ---------------------------------------------------------------- per step
-    def reset(self, env_ids: torch.Tensor) -> None:
-        """Fill the windows of reset worlds with their reset keypoints."""
-        env_ids = torch.as_tensor(env_ids, device=self.device, dtype=torch.long)
-        if env_ids.numel():  # out of place: buf may be an inference-mode tensor from the rollout
-            buf = self.buf.clone()
-            buf[env_ids] = self.env.keypoints[env_ids][:, None, self.slots]
-            self.buf = buf
-
-    def critic_state(self) -> torch.Tensor:
-        """[N, (window-2) R 3]: the fingertips of the steps the next window keeps, relative to the newest
-        (which is the fingertips now, in the policy group) — the next style reward is D of these steps
-        and the next fingertips, and D sees windows relative to their own centroid."""
-        past = self.buf[:, 1:-1] - self.buf[:, -1:]
-        return past.reshape(self.env.num_envs, -1)
 
     def features(self, windows: torch.Tensor) -> torch.Tensor:
         return relative_windows(windows, self.scale)
 
     @torch.no_grad()
-    def __call__(self, env) -> torch.Tensor:
-        tips = torch.nan_to_num(env.keypoints[:, self.slots], 0.0, 0.0, 0.0)
-        self.buf = torch.cat([self.buf[:, 1:], tips[:, None]], dim=1)
-        x = self.features(self.buf)
+    def reward(self, windows: torch.Tensor) -> torch.Tensor:
+        """r_sty [N] of the robot's windows [N, W R 3] (the env's ``fingertip_window`` layout); the
+        windows are kept as this rollout's policy samples."""
+        x = self.features(windows.reshape(windows.shape[0], self.window, self.num_slots, 3))
         self.rollout.append(x.clone())
-        d = self.disc(x).squeeze(-1)
-        r = style_reward(d)
-        self.log = {"/amp/d_policy": d.mean(), "/amp/r_style": r.mean()}
-        return r
+        return style_reward(self.disc(x).squeeze(-1))
 
-    # ------------------------------------------------------------ D update
     def _push_replay(self, x: torch.Tensor) -> None:
         n, cap = x.shape[0], self.replay.shape[0]
         if n >= cap:
@@ -249,40 +232,55 @@ class AdversarialReward:
         self.optimizer.load_state_dict(state["optimizer"])
 
 
-def adversarial_terms(env) -> list[AdversarialReward]:
-    return [t for t, _ in getattr(getattr(env, "rewards", None), "terms", []) if isinstance(t, AdversarialReward)]
-
-
 class AMPPPO(CappedLrPPO):
-    """PPO (rsl-rl, with the lr cap) + one discriminator update per iteration (see module docstring)."""
+    """PPO (rsl-rl, with the lr cap) + the style reward and one discriminator update per iteration
+    (see module docstring). ``amp_cfg``: :class:`StyleDiscriminator`'s settings; ``style_weight``:
+    r_sty's weight in the reward PPO learns from (the env's reward is already × ``reward.scale``)."""
 
-    terms: list[AdversarialReward]
+    amp: StyleDiscriminator
+
+    def __init__(self, *args, amp_cfg: dict | None = None, style_weight: float = 1.0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        if not amp_cfg:
+            raise ConfigError("agent.algorithm.amp_cfg: AMPPPO needs the discriminator's settings (reward=amp)")
+        self.amp_cfg, self.style_weight = dict(amp_cfg), float(style_weight)
+        self._style_sum, self._style_steps = 0.0, 0
 
     @staticmethod
     def construct_algorithm(obs, env, cfg, device):
+        if WINDOW not in obs.keys():
+            raise ConfigError(f"agent.algorithm.class_name={cfg['algorithm'].get('class_name')}: the env offers no "
+                              f"'{WINDOW}' observation group ({WINDOW_KEY}; use reward=amp or reward=amp_dense)")
         alg = CappedLrPPO.construct_algorithm(obs, env, cfg, device)
-        alg.terms = adversarial_terms(env)
-        if not alg.terms:
-            raise ConfigError(f"agent.algorithm.class_name={cfg['algorithm'].get('class_name')}: the reward has no "
-                              f"runners.amp:AdversarialReward term (use reward=amp or reward=amp_dense)")
-        alg.upstream = {}
-        for t in alg.terms:
-            alg.upstream.update(t.upstream)
+        slots = torch.as_tensor(env.keypoint_rewarded, dtype=torch.bool)
+        width, per_step = int(obs[WINDOW].shape[1]), 3 * int(slots.sum())
+        alg.amp = StyleDiscriminator(slots, width // per_step, device, **alg.amp_cfg)
+        alg.upstream = dict(alg.amp.upstream)
         return alg
+
+    def process_env_step(self, obs, rewards, dones, extras) -> None:
+        style = self.amp.reward(extras["final_obs"][WINDOW].to(self.device)) * self.style_weight
+        valid = ~extras["nonfinite"].to(self.device)   # the env's rule: a non-finite world's reward is 0
+        style = torch.where(valid & torch.isfinite(style), style, torch.zeros_like(style))
+        self.added_rewards = style
+        self._style_sum, self._style_steps = self._style_sum + style.mean(), self._style_steps + 1
+        super().process_env_step(obs, rewards + style, dones, extras)
 
     def update(self) -> dict[str, float]:
         losses = super().update()
-        for i, term in enumerate(self.terms):
-            for k, v in term.update().items():
-                losses[k if i == 0 else f"{k}_{i}"] = v
+        losses.update(self.amp.update())
+        if self._style_steps:   # the mean weighted style reward per world-step of the rollout
+            losses["amp_style_reward"] = float(self._style_sum / self._style_steps)
+        self._style_sum, self._style_steps = 0.0, 0
         return losses
 
     def save(self) -> dict:
         out = super().save()
-        out["amp_state_dicts"] = [t.state_dict() for t in self.terms]
+        out["amp_state_dict"] = self.amp.state_dict()
         return out
 
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
-        for t, s in zip(self.terms, loaded_dict.get("amp_state_dicts", [])):
-            t.load_state_dict(s)
+        state = loaded_dict.get("amp_state_dict") or (loaded_dict.get("amp_state_dicts") or [None])[0]
+        if state is not None:   # (a list of one: checkpoints written while D lived in a reward term)
+            self.amp.load_state_dict(state)
         return super().load(loaded_dict, load_cfg, strict)

@@ -1,11 +1,13 @@
 """``play(cfg) -> PlayResult``: watch a trained policy (``python -m trackrl.play`` wraps it).
 
 1. Read the run folder: its saved config (``run.mcap``'s, resolved as the run used it; else
-   ``.hydra/config.yaml`` of a run still training or killed) and a checkpoint (``checkpoint=`` or the
-   newest ``model_<it>.pt``). Every bad input is one :class:`~trackrl.core.errors.ConfigError` before the
+   ``.hydra/config.yaml`` of a run still training or killed; one saved by an earlier version in
+   today's keys, :mod:`runners.saved_config`) and a checkpoint (``checkpoint=`` or the newest
+   ``model_<it>.pt``). Every bad input is one :class:`~trackrl.core.errors.ConfigError` before the
    env is built.
-2. Build the run's env with ``num_envs`` worlds and the play's ``seed`` (the tracking term gets the
-   run's predictor artifact, so Π_h's predictions are drawn too), load the actor into rsl-rl's runner.
+2. Build the run's env with ``num_envs`` worlds and the play's ``seed`` (:func:`runners.stage3.build_env`;
+   the Π_h command gets the run's predictor artifact, so Π_h's predictions are drawn too), load the
+   actor into rsl-rl's runner.
 3. Reset and roll the deterministic policy out for ``steps`` steps (:func:`runners.rollout.rollout`);
    with ``viewer=true`` MuJoCo's passive viewer shows world ``render.world`` as it goes.
 4. Write ``play.mp4`` (``video=true``; :mod:`envs.video`) and ``play.mcap`` (stage ``play``, schema
@@ -50,33 +52,20 @@ class PlayResult:
 
 
 def run_config(run_dir: Path) -> dict:
-    """The run's saved config: run.mcap's metadata (resolved), else .hydra/config.yaml."""
+    """The run's saved config: run.mcap's metadata (resolved), else .hydra/config.yaml; in today's
+    keys (:func:`runners.saved_config.current`)."""
+    from runners.saved_config import current
     from trackrl.core.artifacts import Artifact
 
     if (run_dir / "run.mcap").exists():
         try:
-            return with_task_terms(Artifact(run_dir / "run.mcap", stage="run").meta.config)
+            return current(Artifact(run_dir / "run.mcap", stage="run").meta.config)
         except ArtifactError as e:
             if not (run_dir / ".hydra" / "config.yaml").exists():
                 raise ConfigError(f"run={run_dir}: {e}") from None
     if (run_dir / ".hydra" / "config.yaml").exists():
-        return with_task_terms(to_dict(OmegaConf.load(run_dir / ".hydra" / "config.yaml")))
+        return current(to_dict(OmegaConf.load(run_dir / ".hydra" / "config.yaml")))
     raise ConfigError(f"run={run_dir}: no run.mcap and no .hydra/config.yaml there: not a trackrl.run folder")
-
-
-TASK_KEYS = ("module", "observations", "terminations")
-
-
-def with_task_terms(c: dict) -> dict:
-    """A run config saved before task yamls named their module and terms gets them from the task's
-    current yaml (conf/task/<name>.yaml); a config that has them is returned as it is."""
-    task = c.get("task") or {}
-    if all(k in task for k in TASK_KEYS):
-        return c
-    from trackrl.core.stage import compose
-
-    current = to_dict(compose("env", [f"task={task.get('name')}"]))["task"]
-    return {**c, "task": {**{k: current[k] for k in TASK_KEYS}, **task}}
 
 
 def _checkpoint(run_dir: Path, given) -> Path:
@@ -101,11 +90,13 @@ def _checkpoint(run_dir: Path, given) -> Path:
 
 
 def _predictor_from_run(run_dir: Path, reward: dict) -> None:
-    """Point the tracking terms at the predictor artifact the run used: the folder's own
+    """Point the Π_h command at the predictor artifact the run used: the folder's own
     ``predictor.mcap`` (a kept model, runners/best_model.py), else the one run.mcap names."""
-    from runners.train import tracking_terms
+    from runners.stage3 import PI_H, needs_pi_h
     from trackrl.core.artifacts import Artifact
 
+    if not needs_pi_h(reward):
+        return
     path = run_dir / "predictor.mcap"
     if not path.exists():
         try:
@@ -113,11 +104,8 @@ def _predictor_from_run(run_dir: Path, reward: dict) -> None:
         except ArtifactError:
             return
         path = summary.get("predictor_artifact")
-    if not path or not Path(path).exists():
-        return
-    for group, name in tracking_terms(reward):
-        term = reward[group][name]
-        term["params"] = {**(term.get("params") or {}), "artifact": str(path)}
+    if path and Path(path).exists():
+        reward["commands"][PI_H] = {**reward["commands"][PI_H], "artifact": str(path)}
 
 
 def _viewer(env, world: int):
@@ -150,8 +138,7 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     from runners.rollout import rollout
     from runners.run_artifact import write_rollout
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
-    from runners.train import build_env, env_reward_cfg, find_tracking_term, predictor_of, tracking_args
-    from trackrl.predictor import load_predictor
+    from runners.stage3 import build_env, pi_h_of, predictor_of
     from trackrl.core.devices import resolve_device
     from trackrl.core.artifacts import ArtifactWriter, file_digest
 
@@ -174,15 +161,12 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     import torch
 
     torch.manual_seed(int(p["seed"]))
-    reward = env_reward_cfg(c["reward"])
-    _predictor_from_run(run_dir, reward)
-    predictor = predictor_of({**c, "device": device, "force": False}, reward)
+    _predictor_from_run(run_dir, c["reward"])
+    predictor = predictor_of({**c, "device": device, "force": False})
     upstream = {} if predictor is None else {"predictor": predictor.digest}
-    pi_h = None if predictor is None else load_predictor(predictor, device)
-    env = build_env({**c, "num_envs": int(p["num_envs"]), "seed": int(p["seed"])}, reward, device,
-                    tracking_args(c, predictor, pi_h))
-    tracking = find_tracking_term(env)
-    ienv = InstrumentedEnv(env, tracking)
+    env = build_env({**c, "num_envs": int(p["num_envs"]), "seed": int(p["seed"])}, device, predictor)
+    pi_h = pi_h_of(env)
+    ienv = InstrumentedEnv(env, pi_h)
     viewer, on_step = _viewer(env, world) if p["viewer"] else (None, None)
     try:
         runner = TrackrlRunner(ienv, train_cfg_from(c["agent"], env.num_envs), log_dir=None, device=device,
@@ -194,7 +178,7 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
         iteration = torch.load(ckpt, map_location="cpu", weights_only=False).get("iter")
         policy = runner.get_inference_policy(device=device)
         worlds = max(int(p["worlds"]), world + 1)
-        arrays, summary = rollout(policy, ienv, tracking, int(p["steps"]), worlds, device, on_step=on_step)
+        arrays, summary = rollout(policy, ienv, pi_h, int(p["steps"]), worlds, device, on_step=on_step)
     finally:
         if viewer is not None:
             viewer.close()

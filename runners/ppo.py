@@ -58,6 +58,10 @@ ACTION_SOFT_BOUND = 1.1   # rl_games' soft bound of the bounds loss (actions are
 
 
 class CappedLrPPO(PPO):
+    # a reward this algorithm adds to the env's in process_env_step (AMPPPO's style reward), [N], or
+    # None; the runner's logger adds it to the returns it logs (runners/runner.py: CurveLogger)
+    added_rewards: torch.Tensor | None = None
+
     def __init__(self, *args, max_learning_rate: float = 1e-2, min_learning_rate: float = 1e-5,
                  bounds_loss_coef: float = 0.0, fused_optimizer: bool = False, share_pointnet: bool = False,
                  **kwargs) -> None:

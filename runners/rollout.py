@@ -6,7 +6,7 @@ step ``t`` (the state after the policy's ``t+1``-th action; a world whose episod
 recorded after its reset, as the env leaves it) for the first ``W`` worlds, numpy arrays:
 
     fingertips   [T, W, 5, 3]   the robot's mapped fingertips kʳ (table frame, m)
-    prediction   [T, W, 5, 3]   Π_h's k̂ʰ for the same step (NaN without a tracking term)
+    prediction   [T, W, 5, 3]   Π_h's k̂ʰ for the same step (NaN without the Π_h command)
     clouds       [T, W, O, P, 3], object_mask [T, W, O]
     reward       [T, W], done [T, W] (the episode ended at this step)
     qpos         [T, W, nq]     the full MuJoCo state of positions (robot, objects, drawer)
@@ -34,8 +34,8 @@ PER_STEP = ("fingertips", "prediction", "clouds", "object_mask", "reward", "done
 class Recorder:
     """Collects the per-step arrays above for the first ``worlds`` worlds of ``env``."""
 
-    def __init__(self, env, tracking=None, worlds: int = 1):
-        self.env, self.tracking = env, tracking
+    def __init__(self, env, pi_h=None, worlds: int = 1):
+        self.env, self.pi_h = env, pi_h
         self.worlds = max(1, min(int(worlds), int(env.num_envs)))
         # object slots hold a per-world mesh (envs/tasks/scene.py); tasks without slots have none
         self.geoms = [int(g) for g in getattr(env.task, "geom_ids", [])]
@@ -47,7 +47,7 @@ class Recorder:
         np_ = lambda x: np.array(x[:w].detach().float().cpu().numpy(), copy=True)
         rows = self.rows
         rows["fingertips"].append(np_(e.keypoints))
-        pred = self.tracking.prediction if self.tracking is not None else e.keypoints * float("nan")
+        pred = self.pi_h.prediction if self.pi_h is not None else e.keypoints * float("nan")
         rows["prediction"].append(np_(pred))
         rows["clouds"].append(np_(e.object_clouds))
         rows["object_mask"].append(np.array(e.object_mask[:w].cpu().numpy(), copy=True))
@@ -80,12 +80,13 @@ class Recorder:
 
 
 @torch.inference_mode()
-def rollout(policy, env, tracking, steps: int, worlds: int, device, on_step=None) -> tuple[dict, dict]:
+def rollout(policy, env, pi_h, steps: int, worlds: int, device, on_step=None) -> tuple[dict, dict]:
     """Reset every world, then ``steps`` deterministic steps of ``policy``; the recorded arrays of
-    the first ``worlds`` worlds and a summary over all worlds. ``on_step(recorder)`` after each step
-    (the viewer of ``trackrl.play`` draws with it)."""
+    the first ``worlds`` worlds and a summary over all worlds. ``pi_h``: the env's Π_h command
+    (:class:`envs.commands.PredictedKeypoints`) or None; ``on_step(recorder)`` after each step (the
+    viewer of ``trackrl.play`` draws with it)."""
     obs = env.reset()[0].to(device)
-    rec = Recorder(env, tracking, worlds)
+    rec = Recorder(env, pi_h, worlds)
     rewards, successes = [], []
     for _ in range(steps):
         obs, rew, dones, extras = env.step(policy(obs).to(env.device))
@@ -99,7 +100,7 @@ def rollout(policy, env, tracking, steps: int, worlds: int, device, on_step=None
             on_step(rec)
     arrays = rec.arrays()
     err = None
-    if tracking is not None:
+    if pi_h is not None:
         rew_slots = arrays["rewarded"].astype(bool)
         err = float(np.linalg.norm(arrays["prediction"] - arrays["fingertips"], axis=-1)[..., rew_slots].mean() * 1000)
     summary = {"steps": int(steps), "worlds": int(env.num_envs), "from_reset": True,

@@ -7,9 +7,8 @@ Pieces (all rsl-rl mechanisms, no fork of PPO or of the runner loop):
 * :class:`TrackrlRunner` (an ``OnPolicyRunner`` subclass) records one row of training curves per
   iteration (through :class:`CurveLogger`, an rsl-rl ``Logger`` subclass) and stores the curves and the
   torch RNG state in each checkpoint's ``infos``, so a resumed run continues both.
-* :class:`InstrumentedEnv` wraps the env (still an rsl-rl ``VecEnv``): it adds the tracking term's
-  log (r_track, Π_h error in mm) to ``extras["log"]``, measures end-to-end env-steps/s and, with
-  ``profile=true``, the share of step time spent in Π_h.
+* :class:`InstrumentedEnv` wraps the env (still an rsl-rl ``VecEnv``): it measures end-to-end
+  env-steps/s and, with ``profile=true``, the share of step time spent in Π_h, and checks for NaNs.
 
 Resume (``resume=true``, or ``auto`` when they are this config's: :mod:`runners.resume`) loads the
 newest loadable ``model_<it>.pt`` in the run folder (written atomically; actor, critic with
@@ -117,8 +116,14 @@ class CurveLogger(Logger):
     # log() (one transfer per iteration instead of rsl-rl's nonzero + .cpu() every control step)
     defer_episodes: bool = False
     _ended: list | None = None
+    # the reward the algorithm added to the env's in this step (AMP's style reward, runners/amp.py) or
+    # None: the returns logged are those PPO learns from (TrackrlRunner points this at its algorithm)
+    added_rewards = staticmethod(lambda: None)
 
     def process_env_step(self, rewards, dones, extras, intrinsic_rewards=None) -> None:
+        added = self.added_rewards()
+        if added is not None:
+            rewards = rewards + added
         if not self.defer_episodes or self.writer is None or intrinsic_rewards is not None:
             return super().process_env_step(rewards, dones, extras, intrinsic_rewards)
         # rsl-rl's bookkeeping, with the per-step transfer of ended episodes deferred to log()
@@ -208,6 +213,7 @@ class TrackrlRunner(OnPolicyRunner):
                              is_distributed=self.is_distributed, gpu_world_size=self.gpu_world_size,
                              gpu_global_rank=self.gpu_global_rank, device=self.device)
         logger.curves, logger.sources = [], []
+        logger.added_rewards = lambda: getattr(self.alg, "added_rewards", None)
         # rsl-rl writes TensorBoard and checkpoints only while logger.writer exists: none off rank 0
         logger.disable_logs = logger.disable_logs or not self.is_writer
         self.logger = logger
@@ -262,7 +268,8 @@ class TrackrlRunner(OnPolicyRunner):
 
 
 class InstrumentedEnv(VecEnv):
-    """The env, unchanged for rsl-rl, plus tracking logs, step timing and NaN checks.
+    """The env, unchanged for rsl-rl, plus step timing and NaN checks (``pi_h``: the env's Π_h command,
+    :class:`envs.commands.PredictedKeypoints`, whose decode time ``profile`` reports).
 
     ``check_every`` steps between the host-side reads of the NaN checks. 1 (the default): the actions
     are checked before every env step and the step is timed with CUDA-synchronised timers — host syncs
@@ -272,13 +279,12 @@ class InstrumentedEnv(VecEnv):
     would make with a sync per step) and are read once per rollout, before its last env step, so a
     diverged policy still stops before the PPO update (its NaN actions were zeroed by the env);
     the step is timed with CUDA events (read by :meth:`perf`, once per iteration) unless ``profile``.
-    The tracking term's ``prefetch`` is started here, before the env step (``runners/tracking.py``).
     """
 
-    def __init__(self, env, tracking=None, profile: bool = False, check_actions: bool = True,
+    def __init__(self, env, pi_h=None, profile: bool = False, check_actions: bool = True,
                  check_outputs: bool = False, check_every: int = 1) -> None:
         self._env = env
-        self.tracking = tracking
+        self.pi_h = pi_h
         self.profile = profile
         self.check_actions, self.check_outputs = check_actions, check_outputs
         self.check_every = max(1, int(check_every))
@@ -331,8 +337,6 @@ class InstrumentedEnv(VecEnv):
         self._unchecked += 1
         if self._unchecked >= self.check_every:
             self._read_checks()
-        if self.tracking is not None:
-            self.tracking.prefetch()    # Π_h for t+1 (state <= t) overlaps this step's physics if enabled
         timed_by_sync = self.profile or self.check_every == 1 or not self._cuda
         if timed_by_sync:
             self._sync()
@@ -353,8 +357,6 @@ class InstrumentedEnv(VecEnv):
             for group, value in [*obs.items(), ("rewards", rewards)]:
                 flag = ~torch.isfinite(value).all()
                 self._bad_outputs[group] = self._bad_outputs[group] | flag if group in self._bad_outputs else flag
-        if self.tracking is not None and self.tracking.log:
-            extras.setdefault("log", {}).update(self.tracking.log)
         for hook in self.step_hooks:
             hook(rewards, dones)
         return obs, rewards, dones, extras
@@ -366,9 +368,9 @@ class InstrumentedEnv(VecEnv):
             self.step_seconds += sum(a.elapsed_time(b) for a, b in self._events) / 1000.0
             self._events.clear()
         out = {"env_steps_per_s": self.steps * self.num_envs / self.step_seconds if self.step_seconds else None}
-        if self.profile and self.tracking is not None and self.step_seconds:
-            out["pi_h_share"] = self.tracking.predict_seconds / self.step_seconds
-            out["pi_h_ms_per_step"] = 1000.0 * self.tracking.predict_seconds / max(self.steps, 1)
-            self.tracking.predict_seconds = 0.0
+        if self.profile and self.pi_h is not None and self.step_seconds:
+            out["pi_h_share"] = self.pi_h.predict_seconds / self.step_seconds
+            out["pi_h_ms_per_step"] = 1000.0 * self.pi_h.predict_seconds / max(self.steps, 1)
+            self.pi_h.predict_seconds = 0.0
         self.step_seconds, self.steps = 0.0, 0
         return out

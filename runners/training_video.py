@@ -19,7 +19,7 @@ from trackrl.core.errors import ConfigError
 class TrainingVideo:
     """A step hook for :class:`runners.runner.InstrumentedEnv` (``ienv.step_hooks.append(video)``)."""
 
-    def __init__(self, env, tracking, *, run_dir: Path, interval: int, length: int, steps_per_iteration: int,
+    def __init__(self, env, pi_h, *, run_dir: Path, interval: int, length: int, steps_per_iteration: int,
                  start_iteration: int, render: dict, writer=lambda: None):
         if int(interval) < 1 or int(length) < 1:
             raise ConfigError(f"video_interval={interval}, video_length={length}: both must be >= 1")
@@ -27,7 +27,7 @@ class TrainingVideo:
         self.folder = Path(run_dir) / "videos"
         self.interval, self.length, self.per_it = int(interval), int(length), int(steps_per_iteration)
         self.start = int(start_iteration)
-        self.recorder = Recorder(env, tracking, worlds=int(render["world"]) + 1)
+        self.recorder = Recorder(env, pi_h, worlds=int(render["world"]) + 1)
         self.steps = 0
         self.clip_iteration: int | None = None
         self.written: list[Path] = []

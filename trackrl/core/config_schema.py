@@ -141,14 +141,15 @@ ROBOT = [
     S("robot.mjcf", **OPT), F("robot.home_hand.*", **OPT), F("robot.home_qpos.*", **OPT),
 ]
 
-_TRACK = "reward.terms.track"
+_TRACK, _PI_H = "reward.terms.track", "reward.commands.pi_h"
 REWARD = [
     S("reward.method"), Pos("reward.scale"), F("reward.task_weight", 0.0, **OPT),
     S("reward.terms.*.func"), F("reward.terms.*.weight"),
     S("reward.task_terms.*.func", **OPT), F("reward.task_terms.*.weight", **OPT),
     F(f"{_TRACK}.weight", 0.0, **OPT), C(f"{_TRACK}.params.norm", "l2sq", "l1mean", **OPT),
-    Pos(f"{_TRACK}.params.scale", **OPT), C(f"{_TRACK}.params.dtype", "auto", "float32", "bfloat16", **OPT),
-    S(f"{_TRACK}.params.artifact", null=True, **OPT),
+    S(f"{_TRACK}.params.command", **OPT),
+    C(f"{_PI_H}.dtype", "auto", "float32", "bfloat16", **OPT), S(f"{_PI_H}.artifact", null=True, **OPT),
+    I("reward.observations.fingertip_window.steps", 2, **OPT), F("reward.algorithm.style_weight", 0.0, **OPT),
 ]
 
 _M, _T, _E, _G = "predictor.model", "predictor.train", "predictor.eval", "predictor.eval.guidance"

@@ -1,0 +1,71 @@
+"""Run configs saved by earlier versions, in today's keys: the one place that translates them.
+
+``trackrl.play`` (:func:`runners.play.run_config`) and the report read saved configs through here, so a
+run folder written before a config change (``models/`` keeps some) still plays.
+
+* :func:`with_task_terms` — a task saved before task yamls named their module and terms gets them from
+  the task's current yaml (conf/task/<name>.yaml).
+* :func:`with_current_reward` — a reward preset saved before Π_h became an env command and AMP's style
+  reward moved into its algorithm:
+
+  - ``terms.track {func: OLD_TRACK_FUNC, weight, params: {artifact, norm, scale, dtype}}`` becomes
+    ``commands.pi_h {artifact, dtype}`` and ``terms.track {func: envs.rewards:track, weight: weight *
+    scale, params: {command: pi_h, norm}}`` (r_track's three multipliers were reward.scale × weight ×
+    params.scale; ``params.scale`` is folded into the weight);
+  - ``terms.amp {func: OLD_AMP_FUNC, weight, params: {window, ...}}`` becomes
+    ``observations.fingertip_window.steps = window``, ``algorithm.style_weight = weight × scale`` and
+    ``algorithm.amp_cfg`` = the other params (conf/reward/amp.yaml).
+"""
+
+from __future__ import annotations
+
+import copy
+
+OLD_TRACK_FUNC = "runners.tracking:TrackingReward"   # r_track's func in configs saved before commands
+OLD_AMP_FUNC = "runners.amp:AdversarialReward"       # AMP's style term in configs saved before then
+TASK_KEYS = ("module", "observations", "terminations")
+
+
+def current(c: dict) -> dict:
+    """``c`` with every translation below applied (a current config comes back as it is)."""
+    return with_current_reward(with_task_terms(c))
+
+
+def with_task_terms(c: dict) -> dict:
+    """A run config whose task lacks :data:`TASK_KEYS` gets them from the task's current yaml."""
+    task = c.get("task") or {}
+    if all(k in task for k in TASK_KEYS):
+        return c
+    from trackrl.core.stage import compose, to_dict
+
+    now = to_dict(compose("env", [f"task={task.get('name')}"]))["task"]
+    return {**c, "task": {**{k: now[k] for k in TASK_KEYS}, **task}}
+
+
+def _old_terms(reward: dict, func: str) -> list[tuple[str, str]]:
+    return [(group, name) for group in ("task_terms", "terms") for name, term in (reward.get(group) or {}).items()
+            if isinstance(term, dict) and term.get("func") == func]
+
+
+def with_current_reward(c: dict) -> dict:
+    """A run config whose reward has the old tracking or AMP term, in today's keys (module docstring)."""
+    reward = c.get("reward") or {}
+    track, amp = _old_terms(reward, OLD_TRACK_FUNC), _old_terms(reward, OLD_AMP_FUNC)
+    if not track and not amp:
+        return c
+    reward = copy.deepcopy(reward)
+    for group, name in track:
+        term = reward[group][name]
+        params = dict(term.get("params") or {})
+        reward.setdefault("commands", {})["pi_h"] = {"artifact": params.get("artifact"),
+                                                     "dtype": params.get("dtype", "auto")}
+        reward[group][name] = {"func": "envs.rewards:track",
+                               "weight": float(term["weight"]) * float(params.get("scale", 1.0)),
+                               "params": {"command": "pi_h", "norm": params.get("norm", "l2sq")}}
+    for group, name in amp:
+        term = reward[group].pop(name)
+        params = dict(term.get("params") or {})
+        reward.setdefault("observations", {})["fingertip_window"] = {"steps": int(params.pop("window"))}
+        reward["algorithm"] = {**(reward.get("algorithm") or {}), "amp_cfg": params,
+                               "style_weight": float(term["weight"]) * float(reward["scale"])}
+    return {**c, "reward": reward}
