@@ -3,7 +3,8 @@
 For every task x reward preset: a world whose records (closest distance so far, bonus paid, hold
 counter) differ while its physics is the same must look different to the critic, and other worlds
 must not change; the episode time and the lifted flag reach it too; under reward=ours it sees the
-target of the next step's r_track (Π_h's prediction), the very one that step is measured against.
+target of the next step's r_track (Π_h's prediction, the env's command), the very one that step is
+measured against; under reward=amp the older steps of the fingertip window its style reward reads.
 """
 
 from __future__ import annotations
@@ -99,24 +100,37 @@ def tiny_predictor(human_motion_overrides):
 
 
 def test_under_ours_the_critic_sees_the_next_tracking_target(tiny_predictor):
+    from runners.stage3 import build_env, pi_h_of, predictor_of
+
     c = to_dict(compose("run", ["reward=ours", f"num_envs={N}", "episode_length=50"]))
-    c["reward"]["terms"]["track"]["params"]["artifact"] = str(tiny_predictor.path)
-    c["reward"].pop("task_weight")
-    env = TrackEnv({k: c[k] for k in ("task", "robot", "sim", "reward", "num_envs", "device", "seed",
-                                      "episode_length")})
-    track = dict(env.rewards.stateful)["track"]
+    c["reward"]["commands"]["pi_h"]["artifact"] = str(tiny_predictor.path)
+    env = build_env(c, "cpu", predictor_of(c))
+    pi_h = pi_h_of(env)
     i = env.rewards.names.index("track")
-    weight, scale = env.rewards.weights[i] * env.rewards.scale, track.scale
+    weight = env.rewards.weights[i] * env.rewards.scale
     gen = torch.Generator().manual_seed(0)
     with torch.inference_mode():
         for _ in range(4):
             obs = env.get_observations()["critic"]
-            target = track._pending.clone()                      # k̂ʰ_{t+1}, computed for the critic
+            target = pi_h._pending.clone()                      # k̂ʰ_{t+1}, computed for the critic
             width = 3 * int(env.keypoint_rewarded.sum())
             rewarded = env.keypoint_rewarded
             seen = (target - env.keypoints)[:, rewarded].reshape(N, -1)
             assert torch.allclose(obs[:, -width:], seen)
             env.step(torch.rand(N, env.num_actions, generator=gen) * 2 - 1)
             measured = env.rewards.last_values[i]               # r_track of that step
-            expect = -weight * scale * (target - env.keypoints)[:, rewarded].square().sum(dim=(1, 2))
+            expect = -weight * (target - env.keypoints)[:, rewarded].square().sum(dim=(1, 2))
             assert torch.allclose(measured, expect, atol=1e-6)
+
+
+def test_under_amp_the_critic_sees_the_window_the_next_style_reward_reads():
+    # the run config (the preset's algorithm block reads the stage-1 groups); the env ignores the algorithm
+    env = _stepped(TrackEnv(compose("run", ["reward=amp", f"num_envs={N}", "device=cpu"])), steps=3)
+    window = env.history_groups["fingertip_window"]
+    assert critic_obs(env).shape[1] == observation_sizes(env)["critic"]
+    assert env.get_observations()["fingertip_window"].shape == (N, observation_sizes(env)["fingertip_window"])
+    before, kept = critic_obs(env), window.buf
+    window.buf = kept.clone()
+    window.buf[0, 1] += 0.05                     # an older step of world 0's window (not the newest)
+    _assert_world0_differs(env, before)
+    window.buf = kept

@@ -43,13 +43,14 @@ def test_demo_actions_reproduce_the_next_targets(robot):
 def env_and_runner(human_motion_overrides, human_motion_artifact, tmp_path_factory):
     """An env with reward=dapg and a TrackrlRunner around it (DAPGPPO built through the runner)."""
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
-    from runners.train import build_env, env_reward_cfg
+    from runners.stage3 import agent_config, build_env
 
     # no observation normaliser: its first update would shift the demos' inputs and mask the BC progress
     c = to_dict(compose("run", human_motion_overrides + ["scale=smoke", "reward=dapg", "agent.actor.obs_normalization=false",
                                                         "agent.algorithm.learning_rate=1e-3"] + FAST_IK))
-    env = build_env(c, env_reward_cfg(c["reward"]), "cpu")
-    agent = {**c["agent"], "algorithm": {**c["agent"]["algorithm"], **c["reward"]["algorithm"], "lambda0": 100.0}}
+    env = build_env(c, "cpu")
+    agent = agent_config(c)
+    agent["algorithm"]["lambda0"] = 100.0
     runner = TrackrlRunner(InstrumentedEnv(env), train_cfg_from(agent, env.num_envs),
                            log_dir=str(tmp_path_factory.mktemp("dapg")), device="cpu")
     return c, env, runner

@@ -184,17 +184,18 @@ def _files(run_dir):
 def test_rank1_writes_nothing_resumes_rank0s_checkpoint_and_seeds_its_own_worlds(store_env, monkeypatch, tmp_path):
     """Real 1-iteration CPU runs with rank info injected: rank 0 of 2 writes the run's files; rank 1
     (resuming in the same folder) loads rank 0's checkpoint, trains, and writes nothing."""
+    import runners.stage3 as stage3
     import runners.train as train_mod
 
     # the CPU stand-in for cuda:LOCAL_RANK (rsl-rl runs single-process here: WORLD_SIZE is unset)
     monkeypatch.setattr(train_mod, "resolve_device", lambda device, rank=None: "cpu")
     seen = []
-    real_build = train_mod.build_env
+    real_build = stage3.build_env
 
-    def build_env(c, reward, device, term_args=None):
+    def build_env(c, device, predictor=None):
         seen.append((c["seed"], torch.initial_seed(), int(np.random.get_state()[1][0])))
-        return real_build(c, reward, device, term_args)
-    monkeypatch.setattr(train_mod, "build_env", build_env)
+        return real_build(c, device, predictor)
+    monkeypatch.setattr(stage3, "build_env", build_env)
 
     r0 = train_mod.train(compose("run", TINY + ["seed=3", "agent.max_iterations=1"]), run_dir=tmp_path,
                          rank=RankInfo(2, 0, 0))

@@ -93,3 +93,20 @@ def test_manager_weights_logs_and_errors():
                                                     "params": {"zz": 1}}}})
     with pytest.raises(ConfigError, match="no terms"):
         rewards.RewardManager(env, {"scale": 1.0, "terms": {}})
+
+
+def test_task_weight_weighs_the_task_terms_group_only():
+    # reward = scale * (sum_terms w * term + λ * sum_task_terms w * term); a name in `terms` overrides
+    # the task's term of that name and is not weighed by λ
+    env = fake_env()
+    near = {"func": "envs.rewards:near_goal", "weight": 10.0}                    # [1, 0, 0]
+    arm = {"func": "envs.rewards:joint_speed_l1", "weight": -1.0, "params": {"part": "arm"}}   # [3, 0, 0]
+    cfg = {"scale": 0.5, "task_weight": 0.25, "task_terms": {"near": near, "arm": arm}, "terms": {}}
+    valid = torch.ones(3, dtype=torch.bool)
+    mgr = rewards.RewardManager(env, cfg)
+    assert mgr.weights == [2.5, -0.25]
+    assert torch.allclose(mgr.compute(valid), torch.tensor([0.5 * 0.25 * (10 - 3.0), 0.0, 0.0]))
+    mgr = rewards.RewardManager(env, {**cfg, "terms": {"arm": arm}})
+    assert mgr.names == ["near", "arm"] and mgr.weights == [2.5, -1.0]
+    assert torch.allclose(mgr.compute(valid), torch.tensor([0.5 * (0.25 * 10 - 3.0), 0.0, 0.0]))
+    assert rewards.RewardManager(env, {**cfg, "task_weight": 1.0}).weights == [10.0, -1.0]

@@ -9,7 +9,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from runners.train import env_reward_cfg, train
+from runners.train import train
 from trackrl.core.artifacts import Artifact
 from trackrl.core.errors import ConfigError, TrackrlError
 from trackrl.core.stage import compose, to_dict
@@ -43,15 +43,15 @@ def straight(overrides, tmp_path_factory):
 def test_presets_compose():
     ours, dense, task = (to_dict(compose("run", [f"reward={r}"]))["reward"] for r in ("ours", "dense", "task"))
     assert set(ours["terms"]) == {"track", "energy_arm", "energy_hand"}
-    assert ours["terms"]["track"]["func"] == "runners.tracking:TrackingReward"
+    assert ours["terms"]["track"] == {"func": "envs.rewards:track", "weight": 100.0,
+                                      "params": {"command": "pi_h", "norm": "l2sq"}}
+    assert ours["commands"] == {"pi_h": {"artifact": None, "dtype": "auto"}} and ours["task_weight"] == 1.0
     assert ours["task_terms"] == task["task_terms"] and set(task["task_terms"]) == {"goal_progress", "near_goal"}
     assert "track" not in dense["terms"] and set(dense["task_terms"]) >= {"fingertip_delta", "lift"}
-    # λ multiplies every task term of reward=ours and nothing else
-    lam = to_dict(compose("run", ["reward=ours", "reward.task_weight=0.5"]))["reward"]
-    env_reward = env_reward_cfg(lam)
-    assert "task_weight" not in env_reward
-    assert env_reward["task_terms"]["goal_progress"]["weight"] == 0.5 * task["task_terms"]["goal_progress"]["weight"]
-    assert env_reward["terms"]["track"]["weight"] == ours["terms"]["track"]["weight"]
+    assert "commands" not in dense and "commands" not in task   # only ours needs Π_h
+    # the run config holds the env's config (conf/env.yaml) as it is, reward=ours and device=auto aside
+    env, run = to_dict(compose("env", ["reward=ours"])), to_dict(compose("run"))
+    assert all(run[k] == env[k] for k in env if k != "device") and run["device"] == "auto"
     demo = to_dict(compose("run", ["scale=demo"]))
     assert demo["predictor"]["model"]["layers"] == 2 and demo["num_envs"] == 16
     assert to_dict(compose("run", ["robot=allegro"]))["agent"]["algorithm"]["max_learning_rate"] == 5e-3
@@ -83,10 +83,10 @@ def test_ours_run_writes_logs_checkpoints_and_run_mcap(straight, human_motion_ar
     rows = list(art.messages("/train/iteration"))
     last = rows[-1]
     assert last["agent_steps"] == 4 * 4 * 4 and last["env_steps_per_s"] > 0
-    assert {"/track/r_track", "/track/pred_err_mm"} <= set(last["log"])
+    assert "/track/pred_err_mm" in last["log"] and last["log"]["/track/pred_err_mm"] > 0
     # episode keys appear in the iterations where episodes ended (random initial episode phases)
     assert {"Episode_Reward/track", "Episode/success"} <= set().union(*(r["log"] for r in rows))
-    assert last["log"]["/track/r_track"] < 0 and last["log"]["/track/pred_err_mm"] > 0
+    assert min(r["log"]["Episode_Reward/track"] for r in rows if "Episode_Reward/track" in r["log"]) < 0
     ev = art.arrays("eval.npz")
     assert ev["fingertips"].shape == (3, 2, 5, 3) and ev["prediction"].shape == (3, 2, 5, 3)
     assert torch.isfinite(torch.as_tensor(ev["prediction"])).all()

@@ -1,12 +1,13 @@
-"""The tracking term inside the real TrackEnv (mujoco-warp, CPU), and predictor artifacts that do
-not fit the task/robot."""
+"""Π_h's command and r_track inside the real TrackEnv (mujoco-warp, CPU), built by the stage-3
+assembly, and predictor artifacts that do not fit the task/robot."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from runners.tracking import TrackingReward
+from envs.commands import PredictedKeypoints
+from runners.stage3 import build_env, pi_h_of, predictor_of
 from trackrl.core.artifacts import Artifact, ArtifactWriter
 from trackrl.core.errors import ArtifactError
 from trackrl.predictor import SCHEMA_VERSION, STAGE, IncrementalPredictor, load_predictor, predictor_artifact
@@ -36,15 +37,12 @@ def _rewrite(art: Artifact, path, **model_changes):
 
 
 def test_r_track_in_the_real_env_matches_a_reference_decoder(predictor):
-    from envs.env import TrackEnv
-
     c = to_dict(compose("run", ["reward=ours", f"num_envs={N}", f"episode_length={EPISODE}"]))
-    c["reward"]["terms"]["track"]["params"]["artifact"] = str(predictor.path)
-    c["reward"].pop("task_weight")
-    env = TrackEnv({k: c[k] for k in ("task", "robot", "sim", "reward", "num_envs", "device", "seed", "episode_length")})
+    c["reward"]["commands"]["pi_h"]["artifact"] = str(predictor.path)
+    env = build_env(c, "cpu", predictor_of(c))
     i = env.rewards.names.index("track")
-    term, weight = env.rewards.terms[i][0], env.rewards.weights[i]
-    assert isinstance(term, TrackingReward)
+    term, weight = pi_h_of(env), env.rewards.weights[i]
+    assert isinstance(term, PredictedKeypoints) and "track" not in dict(env.rewards.stateful)   # r_track keeps nothing
     # reference: a second decoder fed by hand with the state before each step, restarted at resets
     ref = IncrementalPredictor(load_predictor(predictor.path), N, "cpu")
     reset_ids = []
@@ -70,7 +68,7 @@ def test_r_track_in_the_real_env_matches_a_reference_decoder(predictor):
             prev = (env.keypoints.clone(), env.object_clouds.clone(), env.object_mask.clone(), env.goal_label.clone())
             assert not torch.equal(env.keypoints, kp_before)
     assert checked >= N * 2 * (EPISODE - 1)
-    assert "/track/pred_err_mm" in extras["log"] or term.log["/track/pred_err_mm"] > 0
+    assert extras["log"]["/track/pred_err_mm"] > 0
 
 
 def test_predictor_for_another_vocabulary_or_keypoint_layout_is_refused(predictor, human_motion_overrides, tmp_path):
@@ -79,10 +77,10 @@ def test_predictor_for_another_vocabulary_or_keypoint_layout_is_refused(predicto
     over = human_motion_overrides + SMALL_PREDICTOR + SMALL_RUN + ["agent.max_iterations=1"]
     vocab10 = _rewrite(predictor, tmp_path / "vocab10.mcap", vocab=10)
     with pytest.raises(ArtifactError, match="vocabulary"):
-        train(compose("run", over + [f"reward.terms.track.params.artifact={vocab10}"]), run_dir=tmp_path / "a")
+        train(compose("run", over + [f"reward.commands.pi_h.artifact={vocab10}"]), run_dir=tmp_path / "a")
     state = dict(predictor.torch("model.pt")["state_dict"])
     h = state["head.weight"].shape[1]
     state["head.weight"], state["head.bias"] = torch.zeros(9, h), torch.zeros(9)   # 3 keypoints, not 5
     three = _rewrite(predictor, tmp_path / "three.mcap", state=state)
     with pytest.raises(ArtifactError, match="does not match"):
-        train(compose("run", over + [f"reward.terms.track.params.artifact={three}"]), run_dir=tmp_path / "b")
+        train(compose("run", over + [f"reward.commands.pi_h.artifact={three}"]), run_dir=tmp_path / "b")

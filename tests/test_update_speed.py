@@ -14,7 +14,8 @@ from runners.distributed import RankInfo
 from runners.models import PointNetMLPModel
 from runners.runner import TrackrlRunner, train_cfg_from
 from runners.speed import apply_speed
-from runners.train import build_stage3, train
+from runners.stage3 import build_stage3
+from runners.train import train
 from trackrl.core.errors import ConfigError
 from trackrl.core.stage import compose, to_dict
 
