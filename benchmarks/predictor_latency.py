@@ -11,7 +11,7 @@ Modes per control step (paper-size model unless --tiny):
   recompute-R   full forward over the receptive field R = layers*(L-1)+1 steps (same function as
                 cached, the honest exact reference)
   cached-trim   cached, streaming only the ``--objects`` object slots the task has (``num_objects``;
-                the same function: padded slots never reach a real token) — what TrackingReward uses
+                the same function: padded slots never reach a real token) — what the Π_h command (envs/commands.py) uses
 Random weights and inputs (latency does not depend on them). Prints one table; runs only on torch
 (no Hydra/MCAP), so it works on a bare GPU machine with ``PYTHONPATH=.``.
 """

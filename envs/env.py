@@ -2,19 +2,14 @@
 
 Stage boundary (what rsl-rl and the PPO stage use)::
 
-    env = TrackEnv(cfg)            # cfg: composed conf/env.yaml (task, robot, sim, reward, num_envs,
-                                   #      device, seed, episode_length; a config holding more keys, as the
-                                   #      run's, is read the same); or make_env(overrides=["task=cabinet", ...])
-    env = TrackEnv(cfg, commands={"pi_h": ...})   # the commands the preset names (reward.commands):
-                                   #      envs/commands.py (reward=ours: Π_h, handed over by runners/stage3.py)
-    obs = env.get_observations()   # TensorDict {policy [N,Dp], cloud [N,O*P*3], critic [N,Dc]} (+ history
-                                   #      groups of reward.observations, e.g. fingertip_window)
+    env = TrackEnv(cfg, commands={})   # cfg: conf/env.yaml's keys (or a config holding them, as the run's);
+                                   #      commands: those reward.commands names (envs/commands.py); or make_env()
+    obs = env.get_observations()   # TensorDict {policy [N,Dp], cloud [N,O*P*3], critic [N,Dc], + history groups}
     obs, rew, dones, extras = env.step(actions)   # actions [N, num_actions] in [-1, 1]
         rew [N] float, dones [N] bool (terminated | timed out | non-finite reset),
         extras["time_outs"] [N] bool (episode-length ends: bootstrapped by PPO),
         extras["log"] {str: scalar tensor} (success rate, the task's failure reasons, reward terms,
-        commands' metrics), with history groups extras["final_obs"] and extras["nonfinite"]
-        (envs/observations.py).
+        commands' metrics); with history groups also "final_obs" and "nonfinite" (envs/observations.py).
     attributes: num_envs, num_actions, max_episode_length, episode_length_buf [N] long, device, cfg,
         keypoints [N,5,3] (the robot's fingertips in the human layout thumb..little), keypoint_rewarded
         [5] bool (keypoint_rewarded_ids: its indices), object_clouds [N,O,P,3], object_mask [N,O],

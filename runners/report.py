@@ -85,11 +85,11 @@ def method_of(config: dict) -> str:
 def _method_before_the_key(config: dict) -> str:
     """The method of a run.mcap written before the ours/dense/task presets carried ``method``: ours
     when the reward has the tracking term, else dense/task by which of the task's term sets it uses."""
-    from runners.saved_config import OLD_TRACK_FUNC   # such a run predates the Π_h command too
+    from runners.saved_config import OLD_TRACKING_TERM   # such a run predates the Π_h command too
 
     reward, task = config.get("reward") or {}, config.get("task") or {}
     terms = {**(reward.get("task_terms") or {}), **(reward.get("terms") or {})}
-    if any(isinstance(t, dict) and t.get("func") == OLD_TRACK_FUNC for t in terms.values()):
+    if any(isinstance(t, dict) and t.get("func") == OLD_TRACKING_TERM for t in terms.values()):
         return "ours"
     if reward.get("task_terms") == task.get("dense_terms"):
         return "dense"

@@ -17,13 +17,14 @@ JSON channels (schemas: ``ITERATION_SCHEMA``, ``EVAL_SUMMARY_SCHEMA``, ``RUN_SUM
         ``success_rate`` (first ``extras["log"]`` key containing "success", or null),
         ``mean_return``, ``mean_episode_length`` (rsl-rl's 100-episode buffers, when episodes ended),
         ``log`` {every extras["log"] key: mean over the iteration} — the per-term returns
-        (``Episode_Reward/<term>`` or whatever the env's reward manager logs), ``/track/r_track``,
-        ``/track/pred_err_mm``.
+        (``Episode_Reward/<term>`` or whatever the env's reward manager logs) and the env's commands'
+        metrics (``/track/pred_err_mm``: Π_h's prediction error, mm; runs before the Π_h command also
+        logged ``/track/r_track``, the per-step mean of r_track).
     ``/eval/summary``     one message: ``steps``, ``worlds``, ``from_reset``, ``mean_reward``,
-        ``success_rate``, ``pred_err_mm`` (mean Π_h error over the rollout, null without a tracking term).
+        ``success_rate``, ``pred_err_mm`` (mean Π_h error over the rollout, null without the Π_h command).
     ``/run/summary``      one message: ``iterations``, ``learning_rate``, ``agent_steps``,
         ``wall_s``, ``run_dir``, ``onnx`` (file name), ``resumed_from`` (iteration or null),
-        ``device``, ``predictor_artifact`` (path of the predictor.mcap the tracking term used, or null),
+        ``device``, ``predictor_artifact`` (path of the predictor.mcap the Π_h command used, or null),
         ``world_size`` (torchrun processes, 1 GPU each; ``agent_steps`` counts all of them).
 Foxglove channels of the evaluation rollout (:mod:`runners.rollout`: deterministic, from a reset;
 one message per step, the shown worlds side by side ``world_spacing`` m apart along y; frames of

@@ -273,7 +273,7 @@ class InstrumentedEnv(VecEnv):
 
     ``check_every`` steps between the host-side reads of the NaN checks. 1 (the default): the actions
     are checked before every env step and the step is timed with CUDA-synchronised timers — host syncs
-    every control step. The rollout length (what :func:`runners.train.build_stage3` passes unless
+    every control step. The rollout length (what :func:`runners.stage3.build_stage3` passes unless
     ``speed.per_step_checks``): the flags accumulate on the device (non-finite actions per world,
     and with ``check_outputs`` non-finite observations/rewards per group, the check rsl-rl's loop
     would make with a sync per step) and are read once per rollout, before its last env step, so a

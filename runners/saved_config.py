@@ -8,11 +8,11 @@ run folder written before a config change (``models/`` keeps some) still plays.
 * :func:`with_current_reward` — a reward preset saved before Π_h became an env command and AMP's style
   reward moved into its algorithm:
 
-  - ``terms.track {func: OLD_TRACK_FUNC, weight, params: {artifact, norm, scale, dtype}}`` becomes
+  - ``terms.track {func: OLD_TRACKING_TERM, weight, params: {artifact, norm, scale, dtype}}`` becomes
     ``commands.pi_h {artifact, dtype}`` and ``terms.track {func: envs.rewards:track, weight: weight *
     scale, params: {command: pi_h, norm}}`` (r_track's three multipliers were reward.scale × weight ×
     params.scale; ``params.scale`` is folded into the weight);
-  - ``terms.amp {func: OLD_AMP_FUNC, weight, params: {window, ...}}`` becomes
+  - ``terms.amp {func: OLD_STYLE_TERM, weight, params: {window, ...}}`` becomes
     ``observations.fingertip_window.steps = window``, ``algorithm.style_weight = weight × scale`` and
     ``algorithm.amp_cfg`` = the other params (conf/reward/amp.yaml).
 """
@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import copy
 
-OLD_TRACK_FUNC = "runners.tracking:TrackingReward"   # r_track's func in configs saved before commands
-OLD_AMP_FUNC = "runners.amp:AdversarialReward"       # AMP's style term in configs saved before then
+OLD_TRACKING_TERM = "runners.tracking:TrackingReward"   # r_track's func in configs saved before commands
+OLD_STYLE_TERM = "runners.amp:AdversarialReward"          # AMP's style term in configs saved before then
 TASK_KEYS = ("module", "observations", "terminations")
 
 
@@ -50,7 +50,7 @@ def _old_terms(reward: dict, func: str) -> list[tuple[str, str]]:
 def with_current_reward(c: dict) -> dict:
     """A run config whose reward has the old tracking or AMP term, in today's keys (module docstring)."""
     reward = c.get("reward") or {}
-    track, amp = _old_terms(reward, OLD_TRACK_FUNC), _old_terms(reward, OLD_AMP_FUNC)
+    track, amp = _old_terms(reward, OLD_TRACKING_TERM), _old_terms(reward, OLD_STYLE_TERM)
     if not track and not amp:
         return c
     reward = copy.deepcopy(reward)

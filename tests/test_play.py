@@ -228,25 +228,27 @@ def test_a_run_config_from_before_task_terms_gets_them_from_the_task_yaml():
 
 
 def test_a_reward_saved_before_the_pi_h_command_and_the_amp_algorithm_reads_as_today():
-    from runners.saved_config import OLD_AMP_FUNC, OLD_TRACK_FUNC, with_current_reward
+    from runners.saved_config import OLD_STYLE_TERM, OLD_TRACKING_TERM, with_current_reward
 
     ours = to_dict(compose("run", ["reward=ours", "reward.commands.pi_h.artifact=/p.mcap"]))
     old = {k: v for k, v in ours["reward"].items() if k != "commands"}
-    old["terms"] = {**old["terms"], "track": {"func": OLD_TRACK_FUNC, "weight": 50.0, "params": {
+    old["terms"] = {**old["terms"], "track": {"func": OLD_TRACKING_TERM, "weight": 50.0, "params": {
         "artifact": "/p.mcap", "norm": "l2sq", "scale": 2.0, "dtype": "auto"}}}   # weight x scale = 100
     assert with_current_reward({**ours, "reward": old})["reward"] == ours["reward"]
     amp = to_dict(compose("run", ["reward=amp"]))
     cfg = amp["reward"]["algorithm"]["amp_cfg"]
     old = {**{k: v for k, v in amp["reward"].items() if k != "observations"}, "algorithm": {"class_name": "runners.amp:AMPPPO"},
-           "terms": {"amp": {"func": OLD_AMP_FUNC, "weight": 1.0, "params": {**cfg, "window": 4}}, **amp["reward"]["terms"]}}
+           "terms": {"amp": {"func": OLD_STYLE_TERM, "weight": 1.0, "params": {**cfg, "window": 4}}, **amp["reward"]["terms"]}}
     assert with_current_reward({**amp, "reward": old})["reward"] == amp["reward"]
     assert with_current_reward(ours) is ours
 
 
 def test_the_kept_model_saved_with_the_old_reward_keys_still_plays(tmp_path):
     # models/grasp_lift-allegro-ours/.hydra/config.yaml names the tracking term of before the Π_h command
+    from runners.saved_config import OLD_TRACKING_TERM
+
     folder = Path(__file__).resolve().parents[1] / "models" / "grasp_lift-allegro-ours"
-    assert "runners.tracking:TrackingReward" in (folder / ".hydra" / "config.yaml").read_text()
+    assert OLD_TRACKING_TERM in (folder / ".hydra" / "config.yaml").read_text()
     result = play(compose("play", [f"run={folder}", "steps=5", "video=false", "device=cpu"]), out_dir=tmp_path)
     s = result.summary
     assert s["steps"] == 5 and s["iteration"] == 69 and 0 < s["pred_err_mm"] < 100 and s["mean_reward"] < 0

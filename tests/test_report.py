@@ -11,12 +11,12 @@ from runners.run_artifact import ITERATION_SCHEMA, write_run_artifact
 from trackrl.core.artifacts import ArtifactWriter
 from trackrl.core.errors import DataError
 from runners.report import curves, load_run, method_of, write_report
-from runners.saved_config import OLD_TRACK_FUNC
+from runners.saved_config import OLD_TRACKING_TERM
 from trackrl.report import main
 
 TASK = {"name": "grasp_lift", "task_terms": {"goal_progress": {"func": "envs.rewards:GoalProgress", "weight": 2000.0}},
         "dense_terms": {"lift": {"func": "envs.rewards:lift_height", "weight": 20.0}}}
-REWARDS = {"ours": {"task_terms": TASK["task_terms"], "terms": {"track": {"func": OLD_TRACK_FUNC}}},   # no method: old
+REWARDS = {"ours": {"task_terms": TASK["task_terms"], "terms": {"track": {"func": OLD_TRACKING_TERM}}},   # no method: old
            "dense": {"task_terms": TASK["dense_terms"], "terms": {}},
            "task": {"task_terms": TASK["task_terms"], "terms": {}},
            "amp": {"method": "amp", "task_terms": TASK["task_terms"], "terms": {}}}

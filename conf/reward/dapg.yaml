@@ -4,7 +4,7 @@
 # Demos: the human sequences retargeted to the robot (runners/retarget.py -> retargeted.mcap, found or
 # built from the same stage-1 groups; IK settings conf/retarget_ik/default.yaml, as `python -m
 # trackrl.retarget`), as (obs, action) pairs in the env's layouts. `algorithm` selects runners.dapg:DAPGPPO
-# (merged over agent.algorithm by runners/train.py).
+# (merged over agent.algorithm by runners/stage3.py).
 defaults:
   - /retarget_ik@algorithm.demos.ik: default
   - _self_
