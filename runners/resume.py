@@ -12,8 +12,9 @@ time limit (:mod:`trackrl.core.preempt`), or a sweep launched again with ``hydra
 * neither: start at iteration 0.
 
 "The same config" is the resolved run config except :data:`FREE_KEYS`, which do not change what is
-trained; checkpoints carry the config they were written with in ``infos["config"]``. A folder
-holding a run of another config is refused with the keys that differ, before any work starts.
+trained; checkpoints carry the config they were written with in ``infos["config"]`` (one written
+before today's reward keys is read in them: :mod:`runners.saved_config`). A folder holding a run of
+another config is refused with the keys that differ, before any work starts.
 A relaunch in the folder gets the run's saved config back before Hydra starts
 (:mod:`runners.relaunch`). ``resume: true`` continues the newest checkpoint whatever config wrote it (e.g. to raise
 ``agent.max_iterations`` of a finished run) and refuses a folder without one; ``false`` starts at 0.
@@ -70,7 +71,9 @@ def _refuse_other_config(mine: dict, theirs, what: str) -> None:
         raise ConfigError(f"resume=auto: {what} records no config (written by an older trackrl), so it "
                           f"cannot be matched to this run; resume=true continues it with this config, "
                           f"resume=false starts over in this folder, or choose another hydra.run.dir")
-    diff = differences(mine, comparable(theirs))
+    from runners.saved_config import with_current_reward   # a run saved before today's reward keys
+
+    diff = differences(mine, comparable(with_current_reward(theirs)))
     if diff:
         shown = ", ".join(diff[:6]) + (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
         raise ConfigError(f"resume=auto: {what} belongs to another config (differs in {shown}); "

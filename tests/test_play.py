@@ -243,6 +243,24 @@ def test_a_reward_saved_before_the_pi_h_command_and_the_amp_algorithm_reads_as_t
     assert with_current_reward(ours) is ours
 
 
+def test_resume_auto_continues_a_checkpoint_written_with_the_old_reward_keys(tmp_path):
+    import torch
+
+    from runners import resume
+    from runners.saved_config import OLD_TRACKING_TERM
+
+    ours = to_dict(compose("run", ["reward=ours"]))
+    old = {**ours, "reward": {k: v for k, v in ours["reward"].items() if k != "commands"}}
+    old["reward"]["terms"] = {**old["reward"]["terms"], "track": {"func": OLD_TRACKING_TERM, "weight": 100.0, "params": {
+        "artifact": None, "norm": "l2sq", "scale": 1.0, "dtype": "auto"}}}
+    torch.save({"iter": 3, "infos": {"config": old}}, tmp_path / "model_3.pt")
+    assert resume.plan("auto", tmp_path, ours).checkpoint
+    old["reward"]["terms"]["track"]["params"]["norm"] = "l1mean"     # another run: refused, naming the key
+    torch.save({"iter": 4, "infos": {"config": old}}, tmp_path / "model_4.pt")
+    with pytest.raises(ConfigError, match="reward.terms.track.params.norm"):
+        resume.plan("auto", tmp_path, ours)
+
+
 def test_the_kept_model_saved_with_the_old_reward_keys_still_plays(tmp_path):
     # models/grasp_lift-allegro-ours/.hydra/config.yaml names the tracking term of before the Π_h command
     from runners.saved_config import OLD_TRACKING_TERM
