@@ -37,16 +37,16 @@ history groups a reward preset asks for, below):
     fingertip window's older steps, which the next style reward reads)
     Dc = 13 O + 8 + the task terms' widths + 2 + the task's, terms', commands' and histories' state
     widths.  (The PPO stage feeds the critic ``[policy, cloud, critic]``.)
-History groups (``reward.observations``, for the algorithm; reward=amp): ``fingertip_window``
-    [N, W R 3] — :class:`FingertipWindow`, the rewarded fingertips of the last W control steps. The
-    env's ``step`` also returns each history group as it was before the step's resets, in
-    ``extras["final_obs"]`` (the window a world's episode ended with), and ``extras["nonfinite"]``
-    [N] bool, the worlds reset for a non-finite state (reward 0).
     Why: a reward that pays against per-episode memory (records, one-time bonuses, hold counters)
     makes the return depend on that memory; a critic blind to it averages over it, its value then
     rises with the distance to the object (far states early in an episode still have approach reward
     to come), and γV(s') - V(s) pays the policy for moving away — the IsaacGymEnvs AllegroKuka env
     and the released trackr env give their critics the same items.
+History groups (``reward.observations``, for the algorithm; reward=amp): ``fingertip_window``
+    [N, W R 3] — :class:`FingertipWindow`, the rewarded fingertips of the last W control steps. The
+    env's ``step`` also returns each history group as it was before the step's resets, in
+    ``extras["final_obs"]`` (the window a world's episode ended with), and ``extras["nonfinite"]``
+    [N] bool, the worlds reset for a non-finite state (reward 0).
 
 A task term is ``f(env, **params) -> [N, D]`` named in the task yaml as
 ``{func: "module:attr", params: {...}, unit: "..."}`` (``unit`` documents the policy layout that the
