@@ -8,21 +8,26 @@ closest distance so far, whether a bonus was paid), so a critic that does not se
 worlds apart whose future rewards differ; the loader (:func:`envs.terms.load_term`) refuses a term
 with ``reset`` but no ``critic_state``. A term only one task uses lives in that task's module
 (cabinet's drawer terms: :mod:`envs.tasks.cabinet`).
-The reward is ``scale * sum_i weight_i * term_i(env)``. Config (``conf/reward/<preset>.yaml``)::
+The reward is ``scale * (sum_terms weight_i * term_i(env) + task_weight * sum_task_terms weight_j * term_j(env))``.
+Config (``conf/reward/<preset>.yaml``)::
 
     reward:
       scale: 1.0
+      task_weight: 1.0                    # λ: the task_terms group's weight (optional, 1 if absent)
       task_terms: ${task.dense_terms}     # the task's own terms (its yaml defines dense/task sets)
       terms:                              # preset-wide terms; a name here overrides task_terms
         energy_arm: {func: envs.rewards:joint_speed_l1, weight: -0.003, params: {part: arm}}
 
-``func`` is "module:attr" (any importable term: the PPO stage adds its tracking term this way).
-Terms read the task state documented in :mod:`envs.tasks.base` (``env.task.lifted`` ...).
+``func`` is "module:attr" (any importable term). Terms read the task state documented in
+:mod:`envs.tasks.base` (``env.task.lifted`` ...) and the env's commands (:mod:`envs.commands`: r_track,
+:func:`track`, reads Π_h's prediction).
 ``extras["log"]["Episode_Reward/<name>"]``: mean over the episodes that ended of each weighted
 term's episode sum.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import torch
 
@@ -46,6 +51,30 @@ def lift_height(env, offset: float = 0.05, max_height: float = 0.5) -> torch.Ten
 def near_goal(env) -> torch.Tensor:
     """1 while the task's goal condition holds (object at the goal / in the bin / drawer open)."""
     return env.task.near_goal.float()
+
+
+NORMS = ("l2sq", "l1mean")
+
+
+def tracking_error(prediction: torch.Tensor, keypoints: torch.Tensor, rewarded: torch.Tensor,
+                   norm: str) -> torch.Tensor:
+    """Per-world distance [N] between predicted and robot keypoints [N, K, 3] over the rewarded slots
+    (``rewarded``: a [K] bool mask, or the slots' indices — no host sync on a GPU)."""
+    diff = (prediction - keypoints)[:, rewarded]                       # [N, R, 3]
+    if norm == "l2sq":
+        return diff.square().sum(dim=(1, 2))
+    if norm == "l1mean":
+        return diff.abs().mean(dim=(1, 2))
+    raise ConfigError(f"reward.terms.track.params.norm: unknown norm '{norm}', expected one of {NORMS}")
+
+
+def track(env, command: str = "pi_h", norm: str = "l2sq") -> torch.Tensor:
+    """The paper's tracking reward r_track (Eq. 2) of the step t -> t+1, over the rewarded fingertips:
+    -‖k̂ʰ_{t+1} - kʳ_{t+1}‖² (``l2sq``, paper) or -mean |k̂ʰ_{t+1} - kʳ_{t+1}| (``l1mean``, released code).
+    k̂ʰ_{t+1} is the command ``command`` (:class:`envs.commands.PredictedKeypoints`: Π_h's prediction
+    from the history up to t), kʳ_{t+1} the fingertips after the step (``env.keypoints``)."""
+    prediction = env.command_manager.get_command(command).to(env.keypoints.dtype)
+    return -tracking_error(prediction, env.keypoints, env.keypoint_rewarded_ids, norm)
 
 
 def reach(env, sigma: float = 0.1) -> torch.Tensor:
@@ -138,14 +167,12 @@ class LiftBonus(PerWorldTerm):
 
 # ------------------------------------------------------------------ manager
 class RewardManager:
-    """The weighted sum of the preset's terms, each loaded once by :func:`envs.terms.load_term`.
+    """The weighted sum of the preset's terms, each loaded once by :func:`envs.terms.load_term`; a
+    task term's weight is its yaml weight times λ = ``task_weight`` (module docstring)."""
 
-    ``term_args``: {func: {name: value}} — constructor arguments that a term takes from the code
-    that builds the env rather than from the config (the PPO stage's loaded Π_h for its tracking term)."""
-
-    def __init__(self, env, cfg: dict, term_args: dict | None = None):
+    def __init__(self, env, cfg: dict):
         cfg = dict(cfg or {})
-        term_args = term_args or {}
+        task_weight = float(cfg.get("task_weight", 1.0))
         task_terms, preset_terms = dict(cfg.get("task_terms") or {}), dict(cfg.get("terms") or {})
         if not task_terms and not preset_terms:
             raise ConfigError("reward: no terms (reward.terms / reward.task_terms are empty)")
@@ -153,10 +180,11 @@ class RewardManager:
         preset = f"reward={cfg['method']}" if "method" in cfg else "the reward preset"
         self.reward_terms: list[Term] = []
         for name, spec in {**task_terms, **preset_terms}.items():   # a preset term overrides a task term
-            key, source = ((f"reward.terms.{name}", preset) if name in preset_terms
-                           else (f"reward.task_terms.{name}", task_yaml(env)))
-            code_params = term_args.get(str(spec.get("func"))) if isinstance(spec, dict) else None
-            self.reward_terms.append(load_term(env, spec, REWARD, key, source, code_params))
+            if name in preset_terms:
+                self.reward_terms.append(load_term(env, spec, REWARD, f"reward.terms.{name}", preset))
+            else:   # λ weighs the task's terms
+                term = load_term(env, spec, REWARD, f"reward.task_terms.{name}", task_yaml(env))
+                self.reward_terms.append(replace(term, weight=term.weight * task_weight))
         self.names = [t.name for t in self.reward_terms]
         self.weights = [t.weight for t in self.reward_terms]
         self.stateful = [(t.name, t.func) for t in self.reward_terms if t.stateful]   # (name, instance)
@@ -164,12 +192,6 @@ class RewardManager:
         self.episode_sums = torch.zeros(len(self.names), n, device=env.device)
         self.last_values = torch.zeros(len(self.names), n, device=env.device)
         self.env = env
-
-    @property
-    def terms(self) -> list[tuple]:
-        """[(what each step calls, its params)] in order: how the PPO stage and AMP find their own
-        term instances (``runners.train.find_tracking_term``, ``runners.amp.adversarial_terms``)."""
-        return [(t.func, t.params) for t in self.reward_terms]
 
     def compute(self, valid: torch.Tensor) -> torch.Tensor:
         """The weighted sum for this step; ``valid`` False zeroes a (non-finite) world's reward."""

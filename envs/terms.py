@@ -89,9 +89,9 @@ def task_yaml(env) -> str:
     return f"task/{getattr(env.task, 'name', '<name>')}.yaml"
 
 
-def load_term(env, spec, kind: Kind, key: str, source: str, code_params: dict | None = None) -> Term:
+def load_term(env, spec, kind: Kind, key: str, source: str) -> Term:
     """The term ``spec`` at config key ``key`` (``<group>.<name>``) of the yaml ``source``, checked
-    on the env's current state; ``code_params``: constructor arguments from code, not config."""
+    on the env's current state."""
     where = f"{key} ({source})"
     if not isinstance(spec, dict) or "func" not in spec or any(k not in spec for k in kind.keys):
         raise ConfigError(f"{where}: expected {kind.form}, got {spec!r}")
@@ -104,7 +104,7 @@ def load_term(env, spec, kind: Kind, key: str, source: str, code_params: dict | 
     is_class = isinstance(fn, type)
     if is_class and not kind.classes:
         raise ConfigError(f"{where}: {spec['func']} is a class; only reward terms may keep per-world state")
-    params = {**(spec.get("params") or {}), **(code_params or {})}
+    params = dict(spec.get("params") or {})
     try:
         weight = float(spec.get("weight", 1.0))
     except (TypeError, ValueError):

@@ -109,7 +109,6 @@ def test_terms_load_as_one_type(env):
     assert off(env).dtype == torch.bool and not off.stateful
     assert [t.name for t in env.rewards.reward_terms] == env.rewards.names
     assert [name for name, _ in env.rewards.stateful] == ["fingertip_delta", "lift_bonus", "keypoint_delta"]
-    assert env.rewards.terms[0] == (env.rewards.reward_terms[0].func, {})   # (what a step calls, its params)
 
 
 def test_the_env_refuses_a_bad_termination_while_it_is_built():
