@@ -34,6 +34,7 @@ import torch
 from envs.env import PER_WORLD_FIELDS, TrackEnv, make_env
 from envs.robots import scripted
 from envs.robots.grasps import load_grasps
+from envs.robots.spec import RobotSpec
 from trackrl.core.errors import ConfigError
 from trackrl.core.stage import to_dict
 
@@ -265,10 +266,10 @@ def _rounded(grasp: dict) -> dict:
             "close": {j: r(v) for j, v in grasp["close"].items()}}
 
 
-def sample_grasp(robot: str, rng: np.random.Generator) -> dict:
+def sample_grasp(robot: RobotSpec, rng: np.random.Generator) -> dict:
     """A random grasp: object yaw, palm offset over the object's top, the robot module's hand poses
-    (``sample_grasp`` in ``envs/robots/<robot>.py``); rounded to 1 mrad / 1 mm like the yaml."""
-    hand = importlib.import_module(f"envs.robots.{robot}").sample_grasp(rng)
+    (``sample_grasp`` in its module, e.g. ``envs/robots/allegro.py``); rounded to 1 mrad / 1 mm like the yaml."""
+    hand = importlib.import_module(robot.module).sample_grasp(rng)
     u = lambda lo, hi: float(rng.uniform(lo, hi))
     # palm x back to 16 cm: the SVH's and XHand's palm body sits at the wrist, 11 cm behind the knuckles
     return _rounded({"yaw": u(0.0, np.pi), "palm_offset": [u(-0.16, 0.0), u(-0.03, 0.04), u(-0.02, 0.10)],
@@ -313,7 +314,7 @@ def search(robot: str, obj: str, samples: int, refine: int, seed: int = 0, start
     start = _rounded(start) if start else None
     best = (grasp_score(envs, twins, start), start) if start else (-np.inf, None)
     for i in range(samples):
-        g = sample_grasp(robot, rng)
+        g = sample_grasp(envs[0].robot, rng)
         s = grasp_score(envs, twins, g)
         if s > best[0]:
             best = (s, g)

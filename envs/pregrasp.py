@@ -25,7 +25,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from trackrl.core.config_schema import OPT, F
 from trackrl.core.errors import ConfigError
+
+# the rules of those keys, relative to ``task`` (a task's KEYS include them: envs/tasks/base.py); optional,
+# as the curriculum is (a task yaml without ``pregrasp`` has none)
+KEYS = (F("pregrasp.fraction", 0.0, 1.0, **OPT), F("pregrasp.anneal_success", 0.0, 1.0, null=True, **OPT),
+        F("pregrasp.ema", 0.0, 1.0, **OPT))
 
 
 def _yaw_matrix(yaw: float) -> np.ndarray:

@@ -1,5 +1,6 @@
 # xArm7 + Allegro hand (envs/robots/allegro.py). 7 + 16 = 23 actions.
 name: allegro
+module: envs.robots.allegro   # the robot's code: make_robot(cfg) and KEYS (envs/robots/registry.py)
 base_pos: [-0.45, 0.0, 0.0]      # arm base on the table edge, canonical table frame (metres)
 base_quat: [1.0, 0.0, 0.0, 0.0]
 home_arm: [0.0, -0.1187, 0.0, 0.4843, 3.1416, 0.9678, 0.0]  # palm centre 0.25 m above the origin, facing down, fingers along +x

@@ -1,5 +1,6 @@
 # xArm7 + Schunk SVH (envs/robots/svh.py). 7 + 9 = 16 actions (coupled), 7 + 20 = 27 uncoupled.
 name: svh
+module: envs.robots.svh   # the robot's code: make_robot(cfg) and KEYS (envs/robots/registry.py)
 coupled: true                    # false: all 20 hand joints servoed independently (paper's DoF count)
 base_pos: [-0.45, 0.0, 0.0]      # arm base on the table edge, canonical table frame (metres)
 base_quat: [1.0, 0.0, 0.0, 0.0]

@@ -1,5 +1,6 @@
 # xArm7 + Robotera XHand (envs/robots/xhand.py). 7 + 12 = 19 actions.
 name: xhand
+module: envs.robots.xhand   # the robot's code: make_robot(cfg) and KEYS (envs/robots/registry.py)
 base_pos: [-0.45, 0.0, 0.0]      # arm base on the table edge, canonical table frame (metres)
 base_quat: [1.0, 0.0, 0.0, 0.0]
 home_arm: [0.0, 0.0398, 0.0, 0.6676, 3.1416, 0.943, 0.0]  # palm 0.25 m above the origin, facing down, fingers along +x

@@ -4,7 +4,7 @@ defaults:
   - _self_
 
 name: cabinet
-module: envs.tasks.cabinet   # the task's code: make_task(cfg) (envs/tasks/registry.py)
+module: envs.tasks.cabinet   # the task's code: make_task(cfg) and KEYS (envs/tasks/registry.py)
 cabinet: {pos: [0.40, 0.0], yaw: 0.0, width: 0.40, height: 0.30, depth: 0.45, drawer_height: 0.12, travel: 0.40}
 success_opening: 0.32   # m (released code)
 hold_seconds: 0.5       # 10 control steps

@@ -4,7 +4,7 @@ defaults:
   - _self_
 
 name: grasp_lift
-module: envs.tasks.grasp_lift   # the task's code: make_task(cfg) (envs/tasks/registry.py)
+module: envs.tasks.grasp_lift   # the task's code: make_task(cfg) and KEYS (envs/tasks/registry.py)
 spawn_low: [-0.10, -0.12]
 spawn_high: [0.10, 0.12]
 goal_height: 0.45        # m, COM height of the goal (released code)

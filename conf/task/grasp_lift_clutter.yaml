@@ -4,7 +4,7 @@ defaults:
   - _self_
 
 name: grasp_lift_clutter
-module: envs.tasks.grasp_lift_clutter   # the task's code: make_task(cfg) (envs/tasks/registry.py)
+module: envs.tasks.grasp_lift_clutter   # the task's code: make_task(cfg) and KEYS (envs/tasks/registry.py)
 spawn_low: [-0.15, -0.20]
 cell: 0.15               # grid cell for distinct spawn spots (3 objects)
 jitter: 0.02

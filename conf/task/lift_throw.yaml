@@ -4,7 +4,7 @@ defaults:
   - _self_
 
 name: lift_throw
-module: envs.tasks.lift_throw   # the task's code: make_task(cfg) (envs/tasks/registry.py)
+module: envs.tasks.lift_throw   # the task's code: make_task(cfg) and KEYS (envs/tasks/registry.py)
 spawn_low: [-0.08, -0.20]
 spawn_high: [0.08, -0.04]
 hold_seconds: 0.25       # resting inside the bin for 5 control steps

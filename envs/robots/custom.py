@@ -13,15 +13,17 @@ from pathlib import Path
 
 import mujoco
 
-from envs.robots.spec import RobotSpec, parse_keypoints
+from envs.robots.spec import ROBOT_KEYS, RobotSpec, parse_keypoints
+from trackrl.core.config_schema import OPT, F, M, S, Ss
 from trackrl.core.errors import ConfigError
+
+# the rules of its yaml's keys (trackrl/core/config_schema.py); mjcf is ??? in the yaml until given
+KEYS = ROBOT_KEYS + (S("mjcf", file=True), Ss("arm_joints"), M("home_qpos"), F("home_qpos.*", **OPT))
 
 
 def make_robot(cfg: dict) -> RobotSpec:
     where = "conf/robot/custom.yaml"
-    raw = cfg["mjcf"]   # conf/robot/custom.yaml: ??? until given
-    if raw in (None, "", "???"):
-        raise ConfigError(f"{where}: robot.mjcf is required (robot=custom robot.mjcf=<path to MJCF>)")
+    raw = cfg["mjcf"]
     path = Path(str(raw)).expanduser()
     if not path.is_file():
         raise ConfigError(f"robot.mjcf={str(raw)!r}: no such file")

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 
 from envs import physics
+from trackrl.core.config_schema import F
 
 JOINT = mujoco.mjtJoint.mjJNT_HINGE
 CAPSULE = mujoco.mjtGeom.mjGEOM_CAPSULE
@@ -79,6 +80,10 @@ def servo(spec: mujoco.MjSpec, joint: mujoco.MjsJoint, kp: float, kv: float,
     act.forcerange = [-torque, torque]
     act.forcelimited = True
     return act
+
+
+# ``gains`` of add_finger, read from a hand robot's yaml (``robot.hand_gains``): part of its module's KEYS
+HAND_GAINS_KEYS = tuple(F(f"hand_gains.{k}", 0.0) for k in ("kp", "kv", "torque", "damping", "armature"))
 
 
 @dataclass

@@ -1,11 +1,17 @@
-"""Robot registry: every module in ``envs/robots`` that defines ``make_robot(cfg)`` is a robot.
+"""Robot registry: a robot yaml's ``module`` names the module whose ``make_robot(cfg)`` builds it.
 
-Its name is the module name and its config is ``conf/robot/<name>.yaml``; adding a robot is one
-module plus one yaml, nothing else changes (``tests/test_robots_registry.py`` sweeps them all).
+That module also declares the rules of the yaml's keys (``KEYS``: :mod:`envs.robots.spec`), which
+:func:`trackrl.core.validation.validate` checks when a stage's config is composed, and
+:func:`load_robot` again before it builds the robot. The built-in robots are the modules in
+``envs/robots`` that define ``make_robot``, each with its config ``conf/robot/<name>.yaml``
+(``tests/test_registry.py``, ``tests/test_robots_spec.py`` sweep :func:`known_robots`); a robot
+elsewhere (a test's own, a user's package) is one module plus one yaml on Hydra's search path,
+shared files untouched.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import pkgutil
 from pathlib import Path
@@ -13,35 +19,41 @@ from pathlib import Path
 from envs.robots.spec import RobotSpec
 from trackrl.core.errors import ConfigError
 from trackrl.core.stage import to_dict
+from trackrl.core.validation import validate
 
 _PKG = Path(__file__).resolve().parent
-_NOT_ROBOTS = {"spec", "registry", "parts", "kinematics", "scripted", "render", "xarm7"}
 
 
 def known_robots() -> list[str]:
-    """Names of all robot modules (those defining ``make_robot``), sorted."""
-    names = []
-    for info in pkgutil.iter_modules([str(_PKG)]):
-        if info.name in _NOT_ROBOTS or info.name.startswith("_"):
-            continue
-        if hasattr(importlib.import_module(f"envs.robots.{info.name}"), "make_robot"):
-            names.append(info.name)
-    return sorted(names)
+    """Names of the built-in robot modules (those in ``envs/robots`` defining ``make_robot``), sorted."""
+    names = [i.name for i in pkgutil.iter_modules([str(_PKG)]) if not i.name.startswith("_")]
+    return sorted(n for n in names if hasattr(importlib.import_module(f"envs.robots.{n}"), "make_robot"))
 
 
 def load_robot(cfg) -> RobotSpec:
     """The validated RobotSpec for a robot config (``cfg.robot`` of a composed Hydra config)."""
-    cfg = to_dict(cfg)
+    cfg = _with_module(to_dict(cfg))
+    module = cfg["module"]
+    try:
+        found = importlib.import_module(module)
+    except ImportError as e:
+        raise ConfigError(f"robot.module={module!r}: does not import ({e}); built-in robots: {known_robots()}") from None
+    validate({"robot": cfg}, ["robot"], probe=False)   # its KEYS, as at compose time (an env built from a bare compose)
+    robot = dataclasses.replace(found.make_robot(cfg), module=module)
+    return robot.validate()
+
+
+def _with_module(cfg) -> dict:
+    """``cfg`` naming its module. A run config saved before robot yamls named their module (a kept
+    model's ``.hydra/config.yaml``) gets the built-in robot module of its ``name``."""
+    if isinstance(cfg, dict) and cfg.get("module"):
+        return cfg
     name = cfg.get("name") if isinstance(cfg, dict) else None
     known = known_robots()
     if name not in known:
-        raise ConfigError(f"robot.name={name!r} is not a known robot; known robots: {known} "
-                          f"(each is envs/robots/<name>.py + conf/robot/<name>.yaml)")
-    for key in ("keypoints", "arm_speed", "max_lr"):
-        if key not in cfg:
-            raise ConfigError(f"conf/robot/{name}.yaml: missing key robot.{key}")
-    robot = importlib.import_module(f"envs.robots.{name}").make_robot(cfg)
-    return robot.validate()
+        raise ConfigError(f"robot {name!r}: no robot.module naming its code, and no built-in robot of that "
+                          f"name; built-in robots: {known} (each is envs/robots/<name>.py + conf/robot/<name>.yaml)")
+    return {**cfg, "module": f"envs.robots.{name}"}
 
 
 def robot_config(name: str, overrides=()) -> dict:

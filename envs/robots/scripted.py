@@ -183,7 +183,7 @@ def search_grasp(robot: RobotSpec, samples: int, seed: int = 0,
                  offsets=((0, 0), (0.01, 0), (-0.01, 0), (0, 0.01), (0, -0.01))) -> tuple[float, dict]:
     """Random search over the robot module's ``sample_grasp(rng)`` for the grasp whose worst lift
     over box positions ``offsets`` is highest. How each module's GRASP constant was found."""
-    sample = importlib.import_module(f"envs.robots.{robot.name}").sample_grasp
+    sample = importlib.import_module(robot.module).sample_grasp
     models = {o: grasp_scene(robot, o).compile() for o in offsets}
     rng = np.random.default_rng(seed)
     best = (-np.inf, None)

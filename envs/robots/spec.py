@@ -1,8 +1,11 @@
 """RobotSpec: what a task needs to know about an arm+hand embodiment, and how to put it in a scene.
 
-A robot module (``envs/robots/<name>.py``) defines ``make_robot(cfg) -> RobotSpec``; its yaml
-(``conf/robot/<name>.yaml``) carries the keypoint map, gains and home pose. ``load_robot(cfg)`` in
-:mod:`envs.robots.registry` picks the module by ``cfg["name"]`` and validates the result.
+A robot module defines ``make_robot(cfg) -> RobotSpec`` and ``KEYS``, the rules of its yaml's keys
+(:mod:`trackrl.core.config_schema`; those every robot shares: :data:`ROBOT_KEYS`, those of an xArm7 +
+hand: :data:`envs.robots.xarm7.ARM_HAND_KEYS`); its yaml (``conf/robot/<name>.yaml`` for the built-in
+``envs/robots/<name>.py``) names the module (``module``) and carries the keypoint map, gains and home
+pose. ``load_robot(cfg)`` in :mod:`envs.robots.registry` imports ``cfg["module"]``, checks the keys
+and validates the result.
 
 Scene assembly. ``RobotSpec.build()`` returns a fresh ``mujoco.MjSpec`` of the robot alone: its world
 body holds ``arm_base`` at ``base_pos``/``base_quat`` (canonical table frame: z up, table top z = 0,
@@ -34,9 +37,15 @@ import numpy as np
 import torch
 
 from envs import physics
+from trackrl.core.config_schema import L, Pos, S
 from trackrl.core.errors import ConfigError
 
 HUMAN_ORDER = ("thumb", "index", "middle", "ring", "little")
+# The keys every robot's yaml holds, relative to ``robot`` (``module`` is the schema table's):
+# checked when the config is composed (trackrl.core.validation) and when load_robot builds the robot.
+# max_lr is read by conf/agent/ppo.yaml (the PPO learning-rate clamp); the keypoint entries by
+# parse_keypoints and RobotSpec.validate.
+ROBOT_KEYS = (S("name"), Pos("arm_speed"), Pos("max_lr"), S("palm_body"), L("keypoints", length=len(HUMAN_ORDER)))
 
 
 @dataclass
@@ -64,6 +73,7 @@ class RobotSpec:
     builder: Callable[[], mujoco.MjSpec] = field(repr=False, default=None)
     couplings: list[tuple[str, str, float]] = field(default_factory=list)  # (follower, leader, k)
     source: str = ""         # where the spec came from (module or MJCF path), for error messages
+    module: str = ""         # the robot's code (its yaml's ``module``; set by load_robot)
     box_grasp: dict | None = None   # scripted grasp of a 5.5 cm box (envs/robots/scripted.py), if the module has one
 
     # ----------------------------------------------------------------- scene

@@ -9,14 +9,13 @@ gains only fight contacts and inertia.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import mujoco
 
 from envs.robots import parts
-
-if TYPE_CHECKING:   # for the annotation only: spec is imported where it is used
-    from envs.robots.spec import RobotSpec
+from envs.robots.spec import ROBOT_KEYS, RobotSpec, parse_keypoints
+from trackrl.core.config_schema import OPT, F, Fs, M
+from trackrl.core.errors import ConfigError
 
 TWO_PI = 2 * math.pi
 RX_NEG = parts.axis_angle_quat((1, 0, 0), -math.pi / 2)
@@ -36,6 +35,11 @@ LINKS = [
 ARMATURE = 0.1
 JOINTS = [f"arm_joint{i}" for i in range(1, 8)]
 FLANGE_LENGTH = 0.02  # the flange disc on link7; the hand mounts at its face
+# The keys of a robot :func:`arm_hand_robot` builds, relative to ``robot``: a hand module's KEYS are
+# these plus its own (the hand gains of its fingers: parts.HAND_GAINS_KEYS)
+ARM_HAND_KEYS = ROBOT_KEYS + (
+    Fs("base_pos", length=3), Fs("base_quat", length=4), Fs("home_arm", length=len(JOINTS)),
+    M("home_hand"), F("home_hand.*", **OPT))
 
 
 def add_xarm7(spec: mujoco.MjSpec, base_pos, base_quat) -> mujoco.MjsBody:
@@ -67,7 +71,7 @@ def _link_geometry(body: mujoco.MjsBody, i: int, mass: float) -> None:
         parts.capsule(body, (0, 0, 0), nxt, r * 0.85, mass * 0.6, "arm", rgba)
 
 
-def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: dict | None = None) -> "RobotSpec":
+def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: dict | None = None) -> RobotSpec:
     """A RobotSpec of xArm7 + a hand: ``add_hand(spec, mount_body, cfg)`` builds the hand.
 
     The hand frame (``hand_mount``) is the flange frame: fingers extend along its +z, the palm
@@ -75,9 +79,7 @@ def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: di
     (joint -> rad; unnamed joints 0): the robot's whole home pose lives in its yaml. ``box_grasp``:
     the module's scripted box grasp (envs/robots/scripted.py).
     """
-    from envs.robots.spec import RobotSpec, parse_keypoints
-
-    where = f"conf/robot/{cfg['name']}.yaml"
+    where = f"robot {cfg['name']!r} ({source})"
     base_pos = tuple(float(v) for v in cfg["base_pos"])
     base_quat = tuple(float(v) for v in cfg["base_quat"])
 
@@ -95,13 +97,11 @@ def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: di
     probe = builder()
     joints = [j.name for j in probe.joints]
     acts = [a.name for a in probe.actuators]
-    home_arm = [float(v) for v in cfg["home_arm"]]
-    if len(home_arm) != len(JOINTS):
-        raise _config_error(f"{where}: robot.home_arm needs {len(JOINTS)} angles, got {len(home_arm)}")
+    home_arm = [float(v) for v in cfg["home_arm"]]   # 7 of them: ARM_HAND_KEYS
     hand_home = {str(k): float(v) for k, v in cfg["home_hand"].items()}
     unknown = sorted(set(hand_home) - set(joints))
     if unknown:
-        raise _config_error(f"{where}: robot.home_hand names joints {unknown} the hand does not have")
+        raise ConfigError(f"{where}: robot.home_hand names joints {unknown} the hand does not have")
     home = dict(zip(JOINTS, home_arm)) | {j: hand_home.get(j, 0.0) for j in joints if j not in JOINTS}
     return RobotSpec(
         name=str(cfg["name"]), keypoints=parse_keypoints(cfg["keypoints"], where),
@@ -110,8 +110,3 @@ def arm_hand_robot(cfg: dict, add_hand, source: str, couplings=(), box_grasp: di
         arm_speed=float(cfg["arm_speed"]), home_qpos=home, base_pos=base_pos, base_quat=base_quat,
         palm_body=str(cfg["palm_body"]), builder=builder, couplings=list(couplings),
         source=source, box_grasp=box_grasp)
-
-
-def _config_error(msg: str):
-    from trackrl.core.errors import ConfigError
-    return ConfigError(msg)

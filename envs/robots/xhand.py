@@ -14,6 +14,8 @@ import mujoco
 from envs.robots import parts, xarm7
 from envs.robots.parts import FingerJoint as J
 
+KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+
 FLEX = (0, -1, 0)
 FINGER_BASE = {"index": (0.0265, 0.0899), "mid": (0.004, 0.1082), "ring": (-0.016, 0.1052),
                "pinky": (-0.036, 0.1022)}        # (lateral, height above the wrist)

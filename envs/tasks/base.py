@@ -1,7 +1,9 @@
 """What a task is to :class:`envs.env.TrackEnv`, and the shared logic of the table-object tasks.
 
-A task is one module defining ``make_task(cfg)`` -> :class:`Task` (the yaml's ``module``: the
-built-in ones are ``envs/tasks/<name>.py``) plus one yaml ``conf/task/<name>.yaml``, which also names
+A task is one module defining ``make_task(cfg)`` -> :class:`Task` and ``KEYS``, the rules of its
+yaml's keys (:mod:`trackrl.core.config_schema`; those every task shares: :data:`TASK_KEYS`, those of
+the object tasks: :data:`OBJECT_TASK_KEYS`), plus one yaml ``conf/task/<name>.yaml`` (the yaml's
+``module`` names the module: the built-in ones are ``envs/tasks/<name>.py``), which also names
 the task's own observation terms (``observations.policy`` / ``observations.critic``, appended to the
 env's shared groups: :mod:`envs.observations`) and termination terms (``terminations``: failures
 that end an episode, each ``f(env) -> bool [N]``, logged as ``Episode/fail_<name>``). The env calls,
@@ -33,9 +35,34 @@ import functools
 import numpy as np
 import torch
 
+from envs import pregrasp
 from envs.observations import quat_rotate
 from envs.tasks import scene
-from trackrl.core.errors import ConfigError
+from trackrl.core.config_schema import OPT, C, F, Fs, I, M, Pos, S, Ss, shared
+
+# The keys every task's yaml holds (conf/task/_base.yaml and the task's own), relative to ``task``:
+# checked when the config is composed (trackrl.core.validation) and when the registry builds the task.
+TASK_KEYS = (
+    S("name"), Pos("hold_seconds"), M("observations"), M("terminations"),   # terms: envs/observations.py, envs/terms.py
+    *shared("conf/task/_base.yaml", I("num_points", 1), I("cloud_seed", 0),
+            Fs("table_half", 0.0, length=2, lo_open=True)),
+    *[r for g in ("dense_terms", "task_terms") for r in (S(f"{g}.*.func"), F(f"{g}.*.weight"))],
+    # domain randomisation, opt-in per kind (read by envs/env.py: an absent kind is none)
+    F("randomize.arm_noise", 0.0, **OPT), F("randomize.arm_noise_range", 0.0, 1.0, **OPT),
+    Fs("randomize.friction_scale", 0.0, length=2, lo_open=True, ordered=True, **OPT),
+    Fs("randomize.mass_scale", 0.0, length=2, lo_open=True, ordered=True, **OPT),
+    *pregrasp.KEYS,
+)
+# ObjectTask's (conf/task/_objects.yaml and the task's own)
+OBJECT_TASK_KEYS = TASK_KEYS + (
+    Fs("spawn_low", length=2, at_most="spawn_high"), Fs("spawn_high", length=2),
+    *shared("conf/task/_objects.yaml", Ss("objects"), C("collision", "hull", "box"), I("hull_max_vertices", 4),
+            Fs("yaw_range", length=2, ordered=True), Pos("success_tolerance"), F("lift_height", 0.0)),
+)
+# an object task that keeps ObjectTask.goal_for (the goal: the target's COM lifted to goal_height)
+LIFT_TASK_KEYS = OBJECT_TASK_KEYS + (F("goal_height", 0.0),)
+# several objects (num_objects > 1) spawn in distinct cells of a grid (ObjectTask.sample_xy)
+GRID_SPAWN_KEYS = (Pos("cell"), F("jitter", 0.0))
 
 
 @functools.lru_cache(maxsize=64)
@@ -51,16 +78,12 @@ def _uniform(low, high, shape, gen, device):
 
 
 class Task:
+    """The yaml holds the only value of every key the class indexes; the task module's ``KEYS``
+    declare them, so a yaml that lacks one (say, a user's task without the shared defaults) is
+    refused by name before the task is built, not a KeyError later."""
     num_objects = 1
-    # the config keys the class indexes: the yaml holds their only value, so a task yaml that lacks
-    # one (say, a user's task without the shared defaults) is refused here by name, not a KeyError later
-    keys = ("name", "hold_seconds", "num_points", "cloud_seed", "table_half")
 
     def __init__(self, cfg: dict):
-        missing = [k for k in self.keys if k not in cfg]
-        if missing:
-            raise ConfigError(f"task={cfg.get('name')}: its yaml lacks {missing} (keys tasks share come from "
-                              "conf/task/_base.yaml or _objects.yaml in the task yaml's defaults list)")
         self.cfg = cfg
         self.name = cfg["name"]
 
@@ -95,8 +118,6 @@ class Task:
 
 class ObjectTask(Task):
     """Objects on the table (grasp_lift, clutter, throw): slot 0 is the target."""
-    keys = Task.keys + ("objects", "collision", "hull_max_vertices", "spawn_low", "spawn_high", "yaw_range",
-                        "success_tolerance", "lift_height")
 
     def __init__(self, cfg: dict):
         super().__init__(cfg)

@@ -15,12 +15,16 @@ import torch
 
 from envs.observations import quat_rotate
 from envs.tasks import scene
-from envs.tasks.base import Task
+from envs.tasks.base import TASK_KEYS, Task
+from trackrl.core.config_schema import F, Fs, Pos
+
+KEYS = TASK_KEYS + (   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+    Pos("success_opening"), Fs("cabinet.pos", length=2), F("cabinet.yaw"),
+    *[Pos(f"cabinet.{k}") for k in ("width", "height", "depth", "drawer_height", "travel")])
 
 
 class Cabinet(Task):
     num_objects = 1
-    keys = Task.keys + ("cabinet", "success_opening")
 
     def __init__(self, cfg: dict):
         super().__init__(cfg)

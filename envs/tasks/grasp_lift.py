@@ -9,12 +9,13 @@ after the episode length (30 s). ``lifted``: COM more than ``lift_height`` above
 
 from __future__ import annotations
 
-from envs.tasks.base import ObjectTask
+from envs.tasks.base import LIFT_TASK_KEYS, ObjectTask
+
+KEYS = LIFT_TASK_KEYS   # the rules of its yaml's keys (trackrl/core/config_schema.py)
 
 
 class GraspLift(ObjectTask):
     num_objects = 1
-    keys = ObjectTask.keys + ("goal_height",)
 
 
 def make_task(cfg: dict) -> GraspLift:

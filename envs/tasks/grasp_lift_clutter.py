@@ -9,12 +9,13 @@ leaving the table fails the episode.
 
 from __future__ import annotations
 
-from envs.tasks.base import ObjectTask
+from envs.tasks.base import GRID_SPAWN_KEYS, LIFT_TASK_KEYS, ObjectTask
+
+KEYS = LIFT_TASK_KEYS + GRID_SPAWN_KEYS   # the rules of its yaml's keys (trackrl/core/config_schema.py)
 
 
 class GraspLiftClutter(ObjectTask):
     num_objects = 3
-    keys = ObjectTask.keys + ("goal_height", "cell", "jitter")
 
 
 def make_task(cfg: dict) -> GraspLiftClutter:

@@ -15,12 +15,16 @@ from __future__ import annotations
 import torch
 
 from envs.tasks import scene
-from envs.tasks.base import ObjectTask, _uniform
+from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, _uniform
+from trackrl.core.config_schema import F, Fs, Pos
+
+KEYS = OBJECT_TASK_KEYS + (   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+    Fs("bin_inner_half", 0.0, length=2, lo_open=True), Pos("bin_height"),
+    Fs("bin_low", length=2, at_most="bin_high"), Fs("bin_high", length=2), F("goal_above"), Pos("rest_speed"))
 
 
 class LiftThrow(ObjectTask):
     num_objects = 1
-    keys = ObjectTask.keys + ("bin_inner_half", "bin_height", "bin_low", "bin_high", "goal_above", "rest_speed")
 
     def build(self, spec) -> None:
         super().build(spec)

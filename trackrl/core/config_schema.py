@@ -5,15 +5,25 @@ any work, so a bad value is one line naming the key, the value and what is allow
 minutes later). The defaults themselves live in the yaml files under ``conf/``; this module only says
 what a value may be. A path segment ``*`` matches every key of a mapping (e.g. every reward term).
 
+A group whose yaml names its code (:data:`CODE_GROUPS`: ``task.module``, ``robot.module``) is declared
+next to that code instead: the module's ``KEYS`` hold the rules of the group's other keys, with paths
+relative to the group (``F("goal_height", 0.0)`` is ``task.goal_height``), the keys several tasks or
+robots share in the module they all build on (``envs/tasks/base.py``, ``envs/robots/spec.py``,
+``envs/robots/xarm7.py``). Here the group's table holds only ``module``.
+
 Rule kinds: ``int``, ``float`` (an int is accepted), ``bool``, ``str``, ``choice`` (one of
-``choices``), ``ints``/``floats`` (a list of those, ``length`` if fixed). ``lo``/``hi`` bound a value
-(or every list element); ``lo_open``/``hi_open`` make them exclusive; ``min_length``: a list's
-shortest length. ``null`` allows None; ``required=False``
-lets the key be absent (a key that only some presets of the group define).
+``choices``), ``ints``/``floats``/``strs`` (a list of those, ``length`` if fixed), ``list`` (any list),
+``map`` (a mapping). ``lo``/``hi`` bound a value (or every list element); ``lo_open``/``hi_open`` make
+them exclusive; ``min_length``: a list's shortest length. ``null`` allows None; ``required=False``
+lets the key be absent (a key that only some presets of the group define). ``ordered``: a
+``[low, high]`` pair with low <= high; ``at_most``: a sibling key (same mapping) this list may not
+exceed in any coordinate; ``file``: a path that must name an existing file (checked when the
+validation probes the disk); ``hint``: said after a missing key's message (where the key belongs).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 
@@ -30,6 +40,10 @@ class Rule:
     min_length: int = 0
     null: bool = False
     required: bool = True
+    ordered: bool = False
+    at_most: str = ""
+    file: bool = False
+    hint: str = ""
 
 
 def I(path, lo=None, hi=None, **kw) -> Rule:  # noqa: E743  (short names keep the tables readable)
@@ -65,7 +79,28 @@ def Fs(path, lo=None, hi=None, length=None, **kw) -> Rule:
     return Rule(path, "floats", lo, hi, length=length, **kw)
 
 
+def Ss(path, length=None, **kw) -> Rule:
+    return Rule(path, "strs", length=length, **kw)
+
+
+def L(path, length=None, **kw) -> Rule:
+    """A list of anything (its entries are checked by the code that reads them)."""
+    return Rule(path, "list", length=length, **kw)
+
+
+def M(path, **kw) -> Rule:
+    """A mapping (its values may have rules of their own: ``path.*``)."""
+    return Rule(path, "map", **kw)
+
+
 OPT = {"required": False}
+
+
+def shared(where: str, *rules: Rule) -> tuple[Rule, ...]:
+    """``rules`` of keys whose value a shared yaml holds (``conf/task/_base.yaml``): a config that
+    lacks one is told to list that yaml in its defaults."""
+    hint = f"{where} holds it: list it in the yaml's defaults"
+    return tuple(dataclasses.replace(r, hint=hint) for r in rules)
 
 RUN = [  # conf/run.yaml's own keys (stage 3)
     S("device"), I("seed", 0), I("num_envs", 1), I("episode_length", 1), C("resume", "auto", True, False),
@@ -101,27 +136,10 @@ AGENT = [
     B("agent.algorithm.use_mixed_precision", **OPT),
 ]
 
-_TERMS = ("dense_terms", "task_terms")
-TASK = [
-    S("task.name"), S("task.module"), I("task.num_points", 1), I("task.cloud_seed", 0),
-    Fs("task.table_half", 0.0, length=2, lo_open=True), Pos("task.hold_seconds"),
-    Fs("task.spawn_low", length=2, **OPT), Fs("task.spawn_high", length=2, **OPT),
-    Fs("task.yaw_range", length=2, **OPT), C("task.collision", "hull", "box", **OPT),
-    I("task.hull_max_vertices", 4, **OPT), F("task.goal_height", 0.0, **OPT),
-    Pos("task.success_tolerance", **OPT), F("task.lift_height", 0.0, **OPT),
-    F("task.randomize.arm_noise", 0.0, **OPT), F("task.randomize.arm_noise_range", 0.0, 1.0, **OPT),
-    Fs("task.randomize.friction_scale", 0.0, length=2, lo_open=True, **OPT),
-    Fs("task.randomize.mass_scale", 0.0, length=2, lo_open=True, **OPT),
-    F("task.pregrasp.fraction", 0.0, 1.0, **OPT), F("task.pregrasp.anneal_success", 0.0, 1.0, null=True, **OPT),
-    F("task.pregrasp.ema", 0.0, 1.0, **OPT),   # the reset curriculum (envs/pregrasp.py)
-    Pos("task.cell", **OPT), F("task.jitter", 0.0, **OPT),                       # grasp_lift_clutter
-    Fs("task.bin_inner_half", 0.0, length=2, lo_open=True, **OPT), Pos("task.bin_height", **OPT),   # lift_throw
-    Fs("task.bin_low", length=2, **OPT), Fs("task.bin_high", length=2, **OPT), F("task.goal_above", **OPT),
-    Pos("task.rest_speed", **OPT),
-    Pos("task.success_opening", **OPT), Fs("task.cabinet.pos", length=2, **OPT), F("task.cabinet.yaw", **OPT),   # cabinet
-    *[Pos(f"task.cabinet.{k}", **OPT) for k in ("width", "height", "depth", "drawer_height", "travel")],
-    *[r for g in _TERMS for r in (S(f"task.{g}.*.func"), F(f"task.{g}.*.weight"))],
-]
+# the groups whose yaml names its code: {group: the factory that module defines}. The module's KEYS
+# declare the group's other keys (see the module docstring).
+CODE_GROUPS = {"task": "make_task", "robot": "make_robot"}
+TASK = [S("task.module")]     # the rest: the KEYS of the module it names (envs/tasks/registry.py)
 
 _FRICTION = [Fs(f"sim.contact.{k}.friction", 0.0, length=3) for k in ("hand", "arm", "object", "world")]
 SIM = [
@@ -134,12 +152,7 @@ SIM = [
     I("sim.nconmax", 1), I("sim.njmax", 1), B("sim.capture"),
 ]
 
-ROBOT = [
-    C("robot.name", "allegro", "xhand", "svh", "custom"), Pos("robot.arm_speed"), Pos("robot.max_lr"),
-    S("robot.palm_body"), Fs("robot.base_pos", length=3, **OPT), Fs("robot.base_quat", length=4, **OPT),
-    Fs("robot.home_arm", length=7, **OPT), F("robot.hand_gains.*", 0.0, **OPT), B("robot.coupled", **OPT),
-    S("robot.mjcf", **OPT), F("robot.home_hand.*", **OPT), F("robot.home_qpos.*", **OPT),
-]
+ROBOT = [S("robot.module")]   # the rest: the KEYS of the module it names (envs/robots/registry.py)
 
 _TRACK = "reward.terms.track"
 REWARD = [

@@ -2,23 +2,30 @@
 
 Every entry point's plain function calls it right after composing (stage 1:
 :data:`~trackrl.core.config_schema.STAGE1`, stage 2: ``STAGE2``, stage 3: ``STAGE3``). It checks the
-types and ranges of :mod:`trackrl.core.config_schema`, refuses NaN/inf in every float of the groups it
-reads, checks what must exist (a DexYCB root, a custom robot's MJCF) and that ``artifacts_dir`` is
-writable (probed with a temporary file), and for stage 3 that the Π_h it would train fits the task
-(label vocabulary, cloud size) -- all before minutes of stage 1-2 work. Every problem found is named
-in one :class:`~trackrl.core.errors.ConfigError` line: ``key=value: expected ...``.
+types and ranges of :mod:`trackrl.core.config_schema` -- for the task and the robot, the ``KEYS`` of
+the module their yaml names (:func:`code_rules`) --, refuses NaN/inf in every float of the groups it
+reads, checks what must exist (a DexYCB root, a file a rule names, such as a custom robot's MJCF) and
+that ``artifacts_dir`` is writable (probed with a temporary file), and for stage 3 that the Π_h it
+would train fits the task (label vocabulary, cloud size) -- all before minutes of stage 1-2 work.
+Every problem found is named in one :class:`~trackrl.core.errors.ConfigError` line: ``key=value:
+expected ...``. The task and robot registries run the same check on their group alone when they
+build one (an env composed without a stage's validation).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 import math
 import os
 import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from trackrl.core.config_schema import GROUPS, Rule
+from trackrl.core.config_schema import CODE_GROUPS, GROUPS, Rule
 from trackrl.core.errors import ConfigError, DataError
+
+ROOT = Path(__file__).resolve().parents[2]
 
 _ABSENT = object()
 _MISSING = "???"
@@ -73,7 +80,8 @@ def _in_range(v: float, rule: Rule) -> bool:
 
 def _expected(rule: Rule) -> str:
     kind = {"int": "an integer", "float": "a finite number", "bool": "true or false", "str": "a string",
-            "ints": "a list of integers", "floats": "a list of finite numbers"}.get(rule.kind)
+            "ints": "a list of integers", "floats": "a list of finite numbers", "strs": "a list of strings",
+            "list": "a list", "map": "a mapping"}.get(rule.kind)
     if rule.kind == "choice":
         text = "one of " + ", ".join(str(c).lower() if isinstance(c, bool) else str(c) for c in rule.choices)
     else:
@@ -88,7 +96,8 @@ def _expected(rule: Rule) -> str:
 def check_value(rule: Rule, path: str, v: Any) -> str | None:
     """None if ``v`` fits ``rule``, else the one-line problem."""
     if v is _ABSENT:
-        return None if not rule.required else f"{path}: missing (expected {_expected(rule)})"
+        hint = f"; {rule.hint}" if rule.hint else ""
+        return None if not rule.required else f"{path}: missing (expected {_expected(rule)}){hint}"
     if v == _MISSING:
         return f"{path}: required, give {path}=<value> ({_expected(rule)})"
     if v is None:
@@ -96,9 +105,11 @@ def check_value(rule: Rule, path: str, v: Any) -> str | None:
     ok = True
     if rule.kind in ("int", "float"):
         ok = _number(v, rule.kind == "int") and _in_range(float(v), rule)
-    elif rule.kind in ("ints", "floats"):
+    elif rule.kind in ("ints", "floats", "strs", "list"):
         ok = (isinstance(v, list) and (rule.length is None or len(v) == rule.length) and len(v) >= rule.min_length
-              and all(_number(x, rule.kind == "ints") and _in_range(float(x), rule) for x in v))
+              and all(_element(x, rule) for x in v))
+    elif rule.kind == "map":
+        ok = isinstance(v, dict)
     elif rule.kind == "bool":
         ok = isinstance(v, bool)
     elif rule.kind == "str":
@@ -106,6 +117,25 @@ def check_value(rule: Rule, path: str, v: Any) -> str | None:
     elif rule.kind == "choice":
         ok = any(v is c if isinstance(c, bool) or isinstance(v, bool) else v == c for c in rule.choices)
     return None if ok else f"{path}={v!r}: expected {_expected(rule)}"
+
+
+def _element(x: Any, rule: Rule) -> bool:
+    if rule.kind == "strs":
+        return isinstance(x, str) and x != ""
+    return rule.kind == "list" or (_number(x, rule.kind == "ints") and _in_range(float(x), rule))
+
+
+def _pair_problem(rule: Rule, path: str, v: Any, c: dict) -> str | None:
+    """A well-typed list that breaks its ``ordered`` / ``at_most`` rule, else None."""
+    if rule.ordered and _pair(v) and v[0] > v[1]:
+        return f"{path}={v}: expected [low, high] with low <= high"
+    if rule.at_most:
+        other = path.rpartition(".")[0] + "." + rule.at_most
+        hi = _value_at_or_none(c, other)
+        if isinstance(v, list) and isinstance(hi, list) and len(hi) == len(v) and all(
+                _number(x, False) for x in v + hi) and any(a > b for a, b in zip(v, hi)):
+            return f"{path}={v}: expected <= {other}={hi} in each coordinate"
+    return None
 
 
 def non_finite(node: Any, prefix: str) -> Iterator[str]:
@@ -120,14 +150,59 @@ def non_finite(node: Any, prefix: str) -> Iterator[str]:
         yield prefix
 
 
+def code_rules(c: dict, group: str) -> tuple[list[Rule], str | None]:
+    """The rules the code of a :data:`~trackrl.core.config_schema.CODE_GROUPS` group declares: the
+    ``KEYS`` of the module its yaml names (``<group>.module``), their paths put under ``group``, and
+    None; or no rules and the one problem of finding them (a module that does not import, declares
+    no ``KEYS`` or no factory)."""
+    node = c.get(group)
+    module = node.get("module") if isinstance(node, dict) else None
+    if not isinstance(module, str) or not module:
+        return [], None                          # the group's own table reports the missing module
+    key = f"{group}.module={module!r}"
+    try:
+        code = importlib.import_module(module)
+    except ImportError as e:
+        return [], f"{key}: does not import ({e})"
+    where = _source(code)
+    factory = CODE_GROUPS[group]
+    if not callable(getattr(code, factory, None)):
+        return [], f"{key}: {where} defines no {factory}(cfg)"
+    keys = getattr(code, "KEYS", None)
+    if not isinstance(keys, (tuple, list)) or not all(isinstance(r, Rule) for r in keys):
+        return [], f"{key}: {where} declares no KEYS (the rules of its yaml's keys: trackrl/core/config_schema.py)"
+    hint = f"declared by the KEYS of {where}: the yaml of {group}={node.get('name')} must set it"
+    return [dataclasses.replace(r, path=f"{group}.{r.path}", hint=r.hint or hint) for r in keys], None
+
+
+def _source(module) -> str:
+    """A module's file, relative to the repository when it is in it (for messages)."""
+    path = Path(getattr(module, "__file__", None) or module.__name__)
+    try:
+        return str(path.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(path)
+
+
+def group_rules(c: dict, group: str) -> tuple[list[Rule], list[str]]:
+    """The rules of ``group`` (its table, plus its code's ``KEYS``) and the problems of finding them."""
+    rules = list(GROUPS[group])
+    if group not in CODE_GROUPS:
+        return rules, []
+    more, problem = code_rules(c, group)
+    return rules + more, [problem] if problem else []
+
+
 def problems(c: dict, groups: Iterable[str]) -> list[str]:
     """Every type/range/finiteness problem of the plain config ``c`` in ``groups`` (no side effects)."""
     found: list[str] = []
     seen: set[str] = set()   # one problem per key (a key can match a general and a specific rule)
     for group in groups:
-        for rule in GROUPS[group]:
+        rules, found_rules = group_rules(c, group)
+        found += found_rules
+        for rule in rules:
             for path, v in _expand(c, rule.path.split("."), ""):
-                msg = check_value(rule, path, v)
+                msg = check_value(rule, path, v) or _pair_problem(rule, path, v, c)
                 if msg and path not in seen:
                     found.append(msg)
                     seen.add(path)
@@ -154,15 +229,6 @@ def _cross_checks(c: dict, groups: set[str]) -> list[str]:
         if c["eval"]["worlds"] > c["num_envs"]:
             out.append(f"eval.worlds={c['eval']['worlds']}: expected <= num_envs ({c['num_envs']})")
     task = c.get("task") or {}
-    if "task" in groups:   # [low, high] ranges: low <= high
-        for key in ("yaw_range", "randomize.friction_scale", "randomize.mass_scale"):
-            v = _value_at_or_none(task, key)
-            if _pair(v) and v[0] > v[1]:
-                out.append(f"task.{key}={v}: expected [low, high] with low <= high")
-        for low, high in (("spawn_low", "spawn_high"), ("bin_low", "bin_high")):
-            lo, hi = task.get(low), task.get(high)
-            if _pair(lo) and _pair(hi) and any(a > b for a, b in zip(lo, hi)):
-                out.append(f"task.{low}={lo}: expected <= task.{high}={hi} in each coordinate")
     agent = c.get("agent") or {}
     if {"agent", "task"} <= groups and _ints(task.get("num_points")):   # PointNet reshapes by num_points
         for net in ("actor", "critic"):
@@ -230,7 +296,7 @@ def check_output_folder(folder: str | os.PathLike, key: str) -> Path:
 
 
 def check_inputs(c: dict, groups: set[str]) -> None:
-    """What must exist on disk: the DexYCB root, a custom robot's MJCF file."""
+    """What must exist on disk: the DexYCB root, every file a rule names (a custom robot's MJCF)."""
     src = c.get("source") or {}
     if "source" in groups and src.get("name") == "dexycb":
         root = src.get("root")
@@ -248,16 +314,16 @@ def check_inputs(c: dict, groups: set[str]) -> None:
                      if isinstance(t, dict)]
     for key, ref in refs:
         check_reference(key, ref)
-    robot = c.get("robot") or {}
-    if "robot" in groups and robot.get("name") == "custom" and not Path(str(robot.get("mjcf"))).is_file():
-        raise ConfigError(f"robot.mjcf={robot.get('mjcf')!r}: no such MJCF file")
+    for group in groups:
+        for rule in group_rules(c, group)[0]:
+            for path, v in _expand(c, rule.path.split("."), "") if rule.file else ():
+                if isinstance(v, str) and v != _MISSING and not Path(v).expanduser().is_file():
+                    raise ConfigError(f"{path}={v!r}: no such file")
 
 
 def check_reference(key: str, ref) -> None:
     """A ``module:attr`` reference (a network class, a reward term) must import; other strings are
     names the library resolves itself (e.g. rsl-rl's ``GaussianDistribution``)."""
-    import importlib
-
     if not isinstance(ref, str) or ":" not in ref:
         return
     module, _, attr = ref.partition(":")
