@@ -15,7 +15,9 @@ from envs.robots import known_robots, load_robot
 from envs.robots.kinematics import KeypointKinematics, mujoco_site_positions
 from envs.robots.registry import robot_config
 from envs.robots.spec import HUMAN_ORDER
+from tests.test_robot_module import ROBOT as TEST_ROBOT
 from trackrl.core.errors import ConfigError
+from trackrl.core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 # MuJoCo warns at compile that an empty attach prefix may not save to XML; our names are unique.
@@ -33,9 +35,11 @@ def robots():
 
 
 def test_registry_sweep_every_robot_builds_steps_and_is_pictured():
+    """Every built-in robot and the test-only one (from outside the package: no picture needed)."""
     assert {"allegro", "xhand", "svh", "custom"} <= set(known_robots())
-    for name in BUILT_IN:
-        robot = load_robot(robot_config(name))
+    outside = to_dict(compose("env", TEST_ROBOT))["robot"]
+    for cfg in [robot_config(name) for name in BUILT_IN] + [outside]:
+        robot = load_robot(cfg)
         model = robot.model
         data = mujoco.MjData(model)
         data.ctrl[:] = robot.home_ctrl()
@@ -45,7 +49,8 @@ def test_registry_sweep_every_robot_builds_steps_and_is_pictured():
         assert [k.human for k in robot.keypoints] == list(HUMAN_ORDER)
         assert all(model.site(s).id >= 0 for s in robot.keypoint_sites)
         assert robot.num_actions == model.nu
-        assert (DOCS / f"{name}.png").is_file(), f"no picture docs/robots/{name}.png"
+        if robot.module.startswith("envs.robots."):   # a committed robot keeps its picture
+            assert (DOCS / f"{robot.name}.png").is_file(), f"no picture docs/robots/{robot.name}.png"
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
@@ -163,15 +168,21 @@ def test_keypoints_out_of_order():
 
 
 def test_mjcf_missing_or_broken(tmp_path):
+    def custom(*overrides):
+        cfg = robot_config("custom", overrides)
+        cfg["keypoints"] = robot_config("allegro")["keypoints"]
+        return cfg
+
     with pytest.raises(ConfigError, match="no such file"):
-        load_robot(robot_config("custom", [f"mjcf={tmp_path / 'absent.xml'}"]))
+        load_robot(custom(f"mjcf={tmp_path / 'absent.xml'}"))
     broken = tmp_path / "broken.xml"
     broken.write_text("<mujoco><worldbody><body name='arm_base'><geom type='nonsense'/></body>"
                       "</worldbody></mujoco>")
     with pytest.raises(ConfigError, match="broken.xml"):
-        load_robot(robot_config("custom", [f"mjcf={broken}"]))
-    with pytest.raises(ConfigError, match="robot.mjcf is required"):
+        load_robot(custom(f"mjcf={broken}"))
+    with pytest.raises(ConfigError, match="robot.mjcf: required") as e:   # both missing: both named
         load_robot(robot_config("custom"))
+    assert "robot.keypoints=[]: expected a list (5 of them)" in str(e.value)
 
 
 def test_actuator_count_must_match_action_spec(robots):
@@ -183,7 +194,7 @@ def test_actuator_count_must_match_action_spec(robots):
 
 def test_hydra_overrides_reach_the_robot(tmp_path):
     """`robot=svh robot.coupled=false` and `robot=custom robot.mjcf=...` through Hydra's composition."""
-    from trackrl.core.stage import CONF_DIR, compose, to_dict
+    from trackrl.core.stage import CONF_DIR
 
     if not (CONF_DIR / "env.yaml").is_file():
         pytest.skip("conf/env.yaml (the env stage config) is not there to compose")

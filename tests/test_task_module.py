@@ -1,11 +1,12 @@
 """A task is one module plus one yaml: a test-only task (tests/tasks/push_brick.py +
 tests/conf/task/push_brick.yaml), on Hydra's search path, trains with PPO without any shared file
-naming it, and brings its own observation, termination and reward terms."""
+naming it, and brings its own observation, termination and reward terms and its own keys' rules."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 import torch
 
 from envs.observations import policy_layout
@@ -13,7 +14,10 @@ from runners.export import onnx_metadata
 from runners.train import train
 from tests.test_run import SMALL_RUN
 from trackrl.core.artifacts import Artifact
+from trackrl.core.config_schema import STAGE3
+from trackrl.core.errors import ConfigError
 from trackrl.core.stage import compose
+from trackrl.core.validation import validate
 
 torch.set_num_threads(1)
 TESTS = Path(__file__).resolve().parent
@@ -51,3 +55,12 @@ def test_its_terms_reach_the_env():
     _, _, dones, extras = env.step(torch.zeros(2, env.num_actions))
     assert dones.tolist() == [True, False]             # a lifted brick ends the episode: the task's own term
     assert float(extras["log"]["Episode/fail_lifted"]) == 1.0
+
+
+@pytest.mark.parametrize("override, message", [
+    ("task.goal_offset_low=[0.2,0.0]", r"task.goal_offset_low=\[0.2, 0.0\]: expected <= task.goal_offset_high"),
+    ("~task.goal_offset_high", r"task.goal_offset_high: missing .*tests/tasks/push_brick.py.*task=push_brick"),
+])
+def test_its_own_keys_are_checked_before_any_work(override, message):
+    with pytest.raises(ConfigError, match=message):
+        validate(compose("run", TASK + [override]), STAGE3, probe=False)

@@ -115,8 +115,8 @@ def test_cabinet_open_beyond_limit_for_ten_steps():
     ("task.terminations.off_table.func=envs.tasks.base:no_such_term", "cannot import term func"),
     ("task.objects=[999_rubber_duck]", "valid objects: 002_master_chef_can"),
     ("task.objects=[]", "empty"),
-    ("~task.collision", r"task=grasp_lift: its yaml lacks \['collision'\].*conf/task/_base.yaml"),   # a shared key
-    ("~task.goal_height", r"lacks \['goal_height'\]"),                                           # its own
+    ("~task.collision", r"task.collision: missing .*conf/task/_objects.yaml holds it"),         # a shared key
+    ("~task.goal_height", r"task.goal_height: missing .*envs/tasks/grasp_lift.py.*task=grasp_lift"),   # its own
     ("num_envs=0", "at least one world"),
     ("device=cuda:3", "CUDA|device"),
     ("device=tpu", "not a device"),

@@ -3,7 +3,7 @@
 That module also declares the rules of the yaml's keys (``KEYS``: :mod:`envs.robots.spec`), which
 :func:`trackrl.core.validation.validate` checks when a stage's config is composed, and
 :func:`load_robot` again before it builds the robot. The built-in robots are the modules in
-``envs/robots`` that define ``make_robot``, each with its config ``conf/robot/<name>.yaml``
+``envs/robots`` that define ``make_robot`` and ``KEYS``, each with its config ``conf/robot/<name>.yaml``
 (``tests/test_registry.py``, ``tests/test_robots_spec.py`` sweep :func:`known_robots`); a robot
 elsewhere (a test's own, a user's package) is one module plus one yaml on Hydra's search path,
 shared files untouched.
@@ -25,9 +25,14 @@ _PKG = Path(__file__).resolve().parent
 
 
 def known_robots() -> list[str]:
-    """Names of the built-in robot modules (those in ``envs/robots`` defining ``make_robot``), sorted."""
+    """Names of the built-in robot modules (those in ``envs/robots`` defining ``make_robot`` and ``KEYS``), sorted."""
     names = [i.name for i in pkgutil.iter_modules([str(_PKG)]) if not i.name.startswith("_")]
-    return sorted(n for n in names if hasattr(importlib.import_module(f"envs.robots.{n}"), "make_robot"))
+    return sorted(n for n in names if _is_robot(importlib.import_module(f"envs.robots.{n}")))
+
+
+def _is_robot(module) -> bool:
+    """A robot module: its ``make_robot`` and its ``KEYS`` (this registry's ``make_robot`` is not one)."""
+    return hasattr(module, "make_robot") and hasattr(module, "KEYS")
 
 
 def load_robot(cfg) -> RobotSpec:

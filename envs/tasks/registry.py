@@ -3,7 +3,7 @@
 That module also declares the rules of the yaml's keys (``KEYS``: :mod:`envs.tasks.base`), which
 :func:`trackrl.core.validation.validate` checks when a stage's config is composed, and
 :func:`make_task` again before it builds the task. The built-in tasks are the modules in
-``envs/tasks`` that define ``make_task``, each with its config ``conf/task/<name>.yaml``
+``envs/tasks`` that define ``make_task`` and ``KEYS``, each with its config ``conf/task/<name>.yaml``
 (``tests/test_tasks.py`` sweeps :func:`known_tasks`); a task elsewhere (a test's own, a user's
 package) is one module plus one yaml on Hydra's search path, shared files untouched.
 """
@@ -22,9 +22,14 @@ _PKG = Path(__file__).resolve().parent
 
 
 def known_tasks() -> list[str]:
-    """Names of the built-in task modules (those in ``envs/tasks`` defining ``make_task``), sorted."""
+    """Names of the built-in task modules (those in ``envs/tasks`` defining ``make_task`` and ``KEYS``), sorted."""
     names = [i.name for i in pkgutil.iter_modules([str(_PKG)]) if not i.name.startswith("_")]
-    return sorted(n for n in names if hasattr(importlib.import_module(f"envs.tasks.{n}"), "make_task"))
+    return sorted(n for n in names if _is_task(importlib.import_module(f"envs.tasks.{n}")))
+
+
+def _is_task(module) -> bool:
+    """A task module: its ``make_task`` and its ``KEYS`` (this registry's ``make_task`` is not one)."""
+    return hasattr(module, "make_task") and hasattr(module, "KEYS")
 
 
 def make_task(cfg: dict) -> Task:

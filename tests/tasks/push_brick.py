@@ -2,15 +2,19 @@
 file: push the foam brick across the table to a goal drawn anew each episode, without lifting it.
 
 It brings its own policy observation (:func:`goal_position`: the goal moves, so the policy must see
-it), its own termination (:func:`lifted_off`: a push task fails when the brick is lifted) and its own
-reward term (:func:`goal_closeness`); the rest is the shared object-task logic.
+it), its own termination (:func:`lifted_off`: a push task fails when the brick is lifted), its own
+reward term (:func:`goal_closeness`) and its own keys' rules (``KEYS``: the goal's offset range); the
+rest is the shared object-task logic.
 """
 
 from __future__ import annotations
 
 import torch
 
-from envs.tasks.base import ObjectTask, _uniform
+from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, _uniform
+from trackrl.core.config_schema import Fs
+
+KEYS = OBJECT_TASK_KEYS + (Fs("goal_offset_low", length=2, at_most="goal_offset_high"), Fs("goal_offset_high", length=2))
 
 
 class PushBrick(ObjectTask):
