@@ -295,8 +295,19 @@ def check_output_folder(folder: str | os.PathLike, key: str) -> Path:
     return path
 
 
+def missing_files(c: dict, groups: Iterable[str]) -> list[str]:
+    """The problems of the values of ``file`` rules (a custom robot's MJCF) that name no file."""
+    found = []
+    for group in groups:
+        for rule in group_rules(c, group)[0]:
+            for path, v in _expand(c, rule.path.split("."), "") if rule.file else ():
+                if isinstance(v, str) and v not in ("", _MISSING) and not Path(v).expanduser().is_file():
+                    found.append(f"{path}={v!r}: no such file")
+    return found
+
+
 def check_inputs(c: dict, groups: set[str]) -> None:
-    """What must exist on disk: the DexYCB root, every file a rule names (a custom robot's MJCF)."""
+    """What else must exist on disk: the DexYCB root, the modules that references name."""
     src = c.get("source") or {}
     if "source" in groups and src.get("name") == "dexycb":
         root = src.get("root")
@@ -314,11 +325,6 @@ def check_inputs(c: dict, groups: set[str]) -> None:
                      if isinstance(t, dict)]
     for key, ref in refs:
         check_reference(key, ref)
-    for group in groups:
-        for rule in group_rules(c, group)[0]:
-            for path, v in _expand(c, rule.path.split("."), "") if rule.file else ():
-                if isinstance(v, str) and v != _MISSING and not Path(v).expanduser().is_file():
-                    raise ConfigError(f"{path}={v!r}: no such file")
 
 
 def check_reference(key: str, ref) -> None:
@@ -337,10 +343,11 @@ def check_reference(key: str, ref) -> None:
 
 def validate(cfg, groups: Iterable[str], *, probe: bool = True) -> dict:
     """Check ``cfg`` (see the module docstring); returns the resolved plain dict. ``probe=False`` skips
-    the checks that touch the disk (the writable probe, input files)."""
+    the checks that touch the disk (the writable probe, input files); a missing file is listed with
+    the other problems."""
     groups = tuple(groups)
     c = plain(cfg)
-    found = problems(c, groups)
+    found = problems(c, groups) + (missing_files(c, groups) if probe else [])
     if found:
         more = f" (and {len(found) - 8} more)" if len(found) > 8 else ""
         raise ConfigError("invalid config: " + "; ".join(found[:8]) + more)
