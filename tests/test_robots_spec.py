@@ -153,6 +153,12 @@ def test_unknown_robot_lists_known_ones():
         load_robot({"name": "shadow"})
 
 
+def test_a_config_saved_before_robot_yamls_named_their_module_loads_the_built_in():
+    cfg = robot_config("svh")
+    del cfg["module"]                     # as in a kept model's .hydra/config.yaml (models/)
+    assert load_robot(cfg).module == "envs.robots.svh" and load_robot(cfg).num_actions == 16
+
+
 def test_keypoint_naming_missing_site():
     cfg = robot_config("xhand")
     cfg["keypoints"][2]["sites"] = ["middle_fingertip_nope"]

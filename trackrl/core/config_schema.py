@@ -102,6 +102,7 @@ def shared(where: str, *rules: Rule) -> tuple[Rule, ...]:
     hint = f"{where} holds it: list it in the yaml's defaults"
     return tuple(dataclasses.replace(r, hint=hint) for r in rules)
 
+
 RUN = [  # conf/run.yaml's own keys (stage 3)
     S("device"), I("seed", 0), I("num_envs", 1), I("episode_length", 1), C("resume", "auto", True, False),
     B("profile"), I("eval.steps", 0), I("eval.worlds", 1), B("video"), I("video_interval", 1),
