@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 
 from envs.tasks import scene
-from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, _uniform
+from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, sample_uniform
 from trackrl.core.config_schema import F, Fs, Pos
 
 KEYS = OBJECT_TASK_KEYS + (   # the rules of its yaml's keys (trackrl/core/config_schema.py)
@@ -41,7 +41,7 @@ class LiftThrow(ObjectTask):
 
     def reset(self, env, ids) -> None:
         super().reset(env, ids)
-        xy = _uniform(self.cfg["bin_low"], self.cfg["bin_high"], (len(ids),), env.gen, env.device)
+        xy = sample_uniform(env, self.cfg["bin_low"], self.cfg["bin_high"], (len(ids),))
         self.bin_pos[ids, :2] = xy
         env.mocap_pos[ids, self.mocap] = self.bin_pos[ids]
 

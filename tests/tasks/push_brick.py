@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import torch
 
-from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, _uniform
+from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, sample_uniform
 from trackrl.core.config_schema import Fs
 
 KEYS = OBJECT_TASK_KEYS + (Fs("goal_offset_low", length=2, at_most="goal_offset_high"), Fs("goal_offset_high", length=2))
@@ -22,8 +22,8 @@ class PushBrick(ObjectTask):
 
     def goal_for(self, env, ids, com):
         goal = com.clone()
-        goal[:, :2] += _uniform(self.cfg["goal_offset_low"], self.cfg["goal_offset_high"], (len(ids),),
-                                env.gen, env.device)
+        goal[:, :2] += sample_uniform(env, self.cfg["goal_offset_low"], self.cfg["goal_offset_high"],
+                                      (len(ids),))
         return goal
 
 
