@@ -71,9 +71,9 @@ def _refuse_other_config(mine: dict, theirs, what: str) -> None:
         raise ConfigError(f"resume=auto: {what} records no config (written by an older trackrl), so it "
                           f"cannot be matched to this run; resume=true continues it with this config, "
                           f"resume=false starts over in this folder, or choose another hydra.run.dir")
-    from runners.saved_config import with_current_reward   # a run saved before today's reward keys
+    from runners.saved_config import current   # a run saved before today's config keys
 
-    diff = differences(mine, comparable(with_current_reward(theirs)))
+    diff = differences(mine, comparable(current(theirs)))
     if diff:
         shown = ", ".join(diff[:6]) + (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
         raise ConfigError(f"resume=auto: {what} belongs to another config (differs in {shown}); "

@@ -5,6 +5,10 @@ run folder written before a config change (``models/`` keeps some) still plays.
 
 * :func:`with_task_terms` — a task saved before task yamls named their module and terms gets them from
   the task's current yaml (conf/task/<name>.yaml).
+* :func:`with_robot_module` — a robot saved before robot yamls named their module gets
+  ``module: envs.robots.<name>`` (the built-in of its name).
+* :func:`with_moved_terms` — a term saved under a module it has since left (cabinet's drawer terms,
+  now in :mod:`envs.tasks.cabinet`) names its current module.
 * :func:`with_current_reward` — a reward preset saved before Π_h became an env command and AMP's style
   reward moved into its algorithm:
 
@@ -24,11 +28,32 @@ import copy
 OLD_TRACKING_TERM = "runners.tracking:TrackingReward"   # r_track's func in configs saved before commands
 OLD_STYLE_TERM = "runners.amp:AdversarialReward"          # AMP's style term in configs saved before then
 TASK_KEYS = ("module", "observations", "terminations")
+MOVED_TERMS = {f"envs.rewards:{name}": f"envs.tasks.cabinet:{name}"
+               for name in ("drawer_open", "handle_grasp", "OpeningProgress")}
 
 
 def current(c: dict) -> dict:
     """``c`` with every translation below applied (a current config comes back as it is)."""
-    return with_current_reward(with_task_terms(c))
+    return with_current_reward(with_moved_terms(with_robot_module(with_task_terms(c))))
+
+
+def with_robot_module(c: dict) -> dict:
+    """A run config whose robot names no ``module`` gets the built-in robot of its name."""
+    robot = c.get("robot")
+    if not isinstance(robot, dict) or "module" in robot or "name" not in robot:
+        return c
+    return {**c, "robot": {**robot, "module": f"envs.robots.{robot['name']}"}}
+
+
+def with_moved_terms(c: dict) -> dict:
+    """A run config whose task or reward terms name a func that has moved, with its current name."""
+    def moved(node):
+        if isinstance(node, dict):
+            return {k: (MOVED_TERMS.get(v, v) if k == "func" and isinstance(v, str) else moved(v))
+                    for k, v in node.items()}
+        return node
+
+    return {**c, **{k: moved(c[k]) for k in ("task", "reward") if k in c}}
 
 
 def with_task_terms(c: dict) -> dict:

@@ -243,6 +243,17 @@ def test_a_reward_saved_before_the_pi_h_command_and_the_amp_algorithm_reads_as_t
     assert with_current_reward(ours) is ours
 
 
+def test_a_robot_saved_without_its_module_and_a_moved_cabinet_term_read_as_today():
+    from runners.saved_config import current
+
+    now = to_dict(compose("run", ["task=cabinet", "reward=dense", "robot=svh"]))
+    old = {**now, "robot": {k: v for k, v in now["robot"].items() if k != "module"},
+           "task": {**now["task"], "dense_terms": {name: {**t, "func": t["func"].replace("envs.tasks.cabinet:", "envs.rewards:")}
+                                                   for name, t in now["task"]["dense_terms"].items()}}}
+    assert old["task"] != now["task"]   # the cabinet's dense terms did name envs.rewards before
+    assert current(old)["robot"] == now["robot"] and current(old)["task"] == now["task"]
+
+
 def test_resume_auto_continues_a_checkpoint_written_with_the_old_reward_keys(tmp_path):
     import torch
 
