@@ -241,30 +241,6 @@ class TrackEnv(VecEnv):
             warnings.simplefilter("ignore", UserWarning)
             return scene.variant_table(self.spec, assets, num_slots, collision)
 
-    def write_object_variants(self, ids, geom_ids, body_ids, table, choice, base_friction) -> None:
-        """Worlds ``ids`` get objects ``choice`` [n, O] in the slots (mesh + its constants), with the
-        friction/mass domain randomisation applied on top."""
-        n = len(ids)
-        fr = self._scale(self.dr["friction"], n)
-        ms = self._scale(self.dr["mass"], n)
-        for k, (g, b) in enumerate(zip(geom_ids, body_ids)):
-            c = choice[:, k]
-            for f in scene.GEOM_FIELDS:
-                view = self.model_view(f)
-                view[ids, g] = table[f][c].reshape(view[ids, g].shape).to(view.dtype)
-            for f in scene.BODY_FIELDS:
-                view = self.model_view(f)
-                val = table[f][c].reshape(view[ids, b].shape).to(view.dtype)
-                if f in ("body_mass", "body_inertia", "body_subtreemass"):
-                    val = val * ms.reshape(-1, *([1] * (val.dim() - 1)))
-                view[ids, b] = val
-            view = self.model_view("geom_friction")
-            view[ids, g] = base_friction[k] * fr[:, None]
-
-    def _scale(self, rng, n):
-        lo, hi = float(rng[0]), float(rng[1])
-        return lo + (hi - lo) * torch.rand(n, generator=self.gen, device=self.device)
-
     # ------------------------------------------------------------- derived
     @property
     def robot_qpos(self):

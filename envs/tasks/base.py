@@ -198,8 +198,8 @@ class ObjectTask(Task):
         self.choice[ids] = choice
         self.cloud_local[ids] = self.points[choice]
         self.cloud_order[ids] = torch.rand(n, self.num_objects, generator=env.gen, device=env.device).argsort(1)
-        env.write_object_variants(ids, self.geom_ids, self.body_list, self.variants, choice,
-                                  self.base_friction)
+        scene.write_object_variants(env, ids, self.geom_ids, self.body_list, self.variants, choice,
+                                    self.base_friction)
         xy = self.sample_xy(env, n)
         yaw_lo, yaw_hi = self.cfg["yaw_range"]
         yaw = sample_uniform(env, [yaw_lo], [yaw_hi], (n, self.num_objects))[..., 0]

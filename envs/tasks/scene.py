@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import torch
 
 from envs import physics
 from trackrl.core.errors import ConfigError, DataError
@@ -251,3 +252,31 @@ def handle_points(c: CabinetGeometry, num_points: int, seed: int) -> np.ndarray:
     pb, _ = trimesh.sample.sample_surface(bar, n_bar, seed=seed)
     pf, _ = trimesh.sample.sample_surface(front, num_points - n_bar, seed=seed + 1)
     return np.concatenate([pb, pf]).astype(np.float32)
+
+
+def write_object_variants(env, ids, geom_ids, body_ids, table, choice, base_friction) -> None:
+    """Worlds ``ids`` of ``env`` (:class:`envs.env.TrackEnv`) get objects ``choice`` [n, O] in the
+    slots (mesh + its constants, rows of :func:`variant_table`), with the friction/mass domain
+    randomisation (``env.dr``) applied on top."""
+    n = len(ids)
+    fr = _scale(env, env.dr["friction"], n)
+    ms = _scale(env, env.dr["mass"], n)
+    for k, (g, b) in enumerate(zip(geom_ids, body_ids)):
+        c = choice[:, k]
+        for f in GEOM_FIELDS:
+            view = env.model_view(f)
+            view[ids, g] = table[f][c].reshape(view[ids, g].shape).to(view.dtype)
+        for f in BODY_FIELDS:
+            view = env.model_view(f)
+            val = table[f][c].reshape(view[ids, b].shape).to(view.dtype)
+            if f in ("body_mass", "body_inertia", "body_subtreemass"):
+                val = val * ms.reshape(-1, *([1] * (val.dim() - 1)))
+            view[ids, b] = val
+        view = env.model_view("geom_friction")
+        view[ids, g] = base_friction[k] * fr[:, None]
+
+
+def _scale(env, rng, n: int) -> torch.Tensor:
+    """[n] factors drawn uniformly in ``rng`` = (low, high) from the env's generator."""
+    lo, hi = float(rng[0]), float(rng[1])
+    return lo + (hi - lo) * torch.rand(n, generator=env.gen, device=env.device)
