@@ -30,7 +30,7 @@ test: install
 # Each stage is a cache hit when its artifact already exists.
 demo: install
 	$(BIN)/python -m data_pipeline
-	$(BIN)/python -m trackrl.predictor.train predictor=tiny
+	$(BIN)/python -m predictor.train predictor=tiny
 	$(BIN)/python -m trackrl.run scale=demo
 
 # Stage 1 alone: human motion from the configured source (default: synthetic).
@@ -39,7 +39,7 @@ data: install
 
 # Stages 1-2 with the default configs (cache hits skip work).
 predictor: install
-	$(BIN)/python -m trackrl.predictor.train $(ARGS)
+	$(BIN)/python -m predictor.train $(ARGS)
 
 clean-outputs:
 	rm -rf outputs multirun

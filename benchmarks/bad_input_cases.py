@@ -168,7 +168,7 @@ def _remember_record(work: Work) -> None:
 
 
 def _digest(path: Path) -> str:
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     return Artifact(path).digest
 
@@ -351,7 +351,7 @@ CASES = [
 
 # the commands the cases run (a subprocess each, as a user would type them)
 ROOT = Path(__file__).resolve().parents[1]
-MODULES = {"data": "data_pipeline", "predictor": "trackrl.predictor.train", "run": "trackrl.run",
+MODULES = {"data": "data_pipeline", "predictor": "predictor.train", "run": "trackrl.run",
            "play": "trackrl.play", "retarget": "trackrl.retarget", "report": "trackrl.report"}
 
 

@@ -1,5 +1,5 @@
 """Bad inputs, tried as a user would: each case runs one real command (``python -m data_pipeline``,
-``python -m trackrl.predictor.train``, ``python -m trackrl.run``) as a subprocess at smoke size, and
+``python -m predictor.train``, ``python -m trackrl.run``) as a subprocess at smoke size, and
 is classified from what came back:
 
   clear error  exit status != 0, no "Traceback", and the output names what was wrong

@@ -53,8 +53,8 @@ import torch  # noqa: E402
 
 from runners.distributed import RankInfo  # noqa: E402
 from runners.stage3 import build_stage3  # noqa: E402
-from trackrl.core.devices import resolve_device  # noqa: E402
-from trackrl.core.stage import compose, setup_torch, to_dict  # noqa: E402
+from trackrl_core.devices import resolve_device  # noqa: E402
+from trackrl_core.stage import compose, setup_torch, to_dict  # noqa: E402
 
 from benchmarks.e2e_profile import SCOPE, IterationProfile, print_profile  # noqa: E402
 from benchmarks.e2e_variants import LADDER, OPTIONS, predictor_overrides, variant_overrides  # noqa: E402,F401
@@ -260,7 +260,7 @@ def update_setup(alg) -> dict:
 
 def check_pi_h_graph(artifact: str, num_envs: int, num_objects: int, device: str) -> dict:
     """Eager vs CUDA-graph decoder on the same random stream (with a partial reset): max |diff| (m)."""
-    from trackrl.predictor import IncrementalPredictor, load_predictor
+    from predictor import IncrementalPredictor, load_predictor
 
     model = load_predictor(artifact, device)
     n, p, L = min(num_envs, 2048), model.cfg.num_points, model.cfg.context

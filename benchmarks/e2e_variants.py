@@ -19,7 +19,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from trackrl.core.stage import CONF_DIR, compose, to_dict
+from trackrl_core.stage import CONF_DIR, compose, to_dict
 
 OPTIONS = {
     "default": [],
@@ -63,8 +63,8 @@ def predictor_overrides(spec: str, workdir: Path) -> tuple[list[str], str]:
         raise SystemExit(f"--predictor {spec}: neither a predictor.mcap file nor a preset "
                          f"({', '.join(presets)}, or random-<preset>)")
     if spec.startswith("random-"):
-        from trackrl.core.artifacts import ArtifactWriter
-        from trackrl.predictor import SCHEMA_VERSION, STAGE, build_model
+        from trackrl_core.artifacts import ArtifactWriter
+        from predictor import SCHEMA_VERSION, STAGE, build_model
 
         model = build_model(to_dict(compose("run", [f"predictor={preset}"]))["predictor"]["model"])
         path = workdir / f"{spec}.mcap"

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script 
 
 from envs.env import make_env
 from envs.observations import observation_sizes
-from trackrl.core.stage import setup_torch
+from trackrl_core.stage import setup_torch
 
 
 def bench(task, robot, n, device, steps, warmup, overrides):

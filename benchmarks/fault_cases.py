@@ -24,7 +24,7 @@ from pathlib import Path
 from bad_input_cases import MODULES, Case, Work, garble, in_output, run_command
 
 ROOT = Path(__file__).resolve().parents[1]
-HOLD = ("import sys; from trackrl.core import run_lock; run_lock.acquire(sys.argv[1], log=lambda s: None); "
+HOLD = ("import sys; from trackrl_core import run_lock; run_lock.acquire(sys.argv[1], log=lambda s: None); "
         "print('held', flush=True); sys.stdin.read()")
 ENV = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
 
@@ -136,7 +136,7 @@ def _small_disk(work: Work, name: str, size: str) -> Path | None:
     return folder
 
 
-INJECT = ("import errno, runpy, sys; import trackrl.core.atomic as a; real = a._open\n"
+INJECT = ("import errno, runpy, sys; import trackrl_core.atomic as a; real = a._open\n"
           "class Full:\n    def __init__(s, p, m): s.f = real(p, m)\n"
           "    def write(s, d): raise OSError(errno.ENOSPC, 'No space left on device')\n"
           "    def __getattr__(s, n): return getattr(s.f, n)\n"
@@ -201,7 +201,7 @@ def _lenient_build(work: Work) -> None:
 def _stale_temps(work: Work) -> None:
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    from trackrl.core.atomic import HOST
+    from trackrl_core.atomic import HOST
 
     folder = work.copy_run("stale_temps")
     (folder / f".model_2.pt.{HOST}.{dead.pid}.0123abcd.tmp").write_bytes(b"\0" * 100_000)

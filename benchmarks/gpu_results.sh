@@ -17,7 +17,7 @@
 # RESULTS_DIR gets progress.log (one line per phase, with times), one log per phase, gpu.txt, the
 # stage-2 sweep (sweep/: logs, summary.txt, guidance.txt, chosen.txt) and the PPO run folders
 # (run-<reward>/run.mcap with the per-iteration curves). The reward=ours run uses the stage-2
-# variant with the best guidance score (trackrl.predictor.guidance: the model's mean fingertip
+# variant with the best guidance score (predictor.guidance: the model's mean fingertip
 # distance to the object at the human's grasp frame over the robot-like histories, H=20).
 # The stage-1 artifact must be in $TRACKRL_ARTIFACTS (default outputs/artifacts) or stage 1 runs
 # first (its synthetic generator then needs every YCB mesh). Speed phases overlap the stage-2
@@ -74,7 +74,7 @@ wait $pred
 python - "$res/sweep" <<'PY' >> "$res/progress.log" 2>&1
 # the guidance table of every variant; the best one (lowest mean surf_mm at H=20, model) -> chosen.txt
 import glob, json, os, re, sys
-from trackrl.core.artifacts import Artifact
+from trackrl_core.artifacts import Artifact
 sweep = sys.argv[1]
 rows = []
 for logf in sorted(glob.glob(os.path.join(sweep, "*.log"))):

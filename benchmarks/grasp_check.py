@@ -22,8 +22,8 @@ import torch
 import yaml
 
 from envs import grasp_check
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import compose, to_dict, user_errors
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import compose, to_dict, user_errors
 
 ROBOTS = ("allegro", "xhand", "svh")
 

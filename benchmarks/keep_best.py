@@ -15,7 +15,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from runners.best_model import keep_best  # noqa: E402
-from trackrl.core.errors import TrackrlError  # noqa: E402
+from trackrl_core.errors import TrackrlError  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -53,7 +53,7 @@ def run_overrides(reward: str, args, out: Path) -> list[str]:
 
 def needs_predictor(reward: str, overrides: list[str]) -> bool:
     from runners.stage3 import needs_pi_h
-    from trackrl.core.stage import compose, to_dict
+    from trackrl_core.stage import compose, to_dict
 
     return needs_pi_h(to_dict(compose("run", [f"reward={reward}", *overrides]))["reward"])
 
@@ -62,7 +62,7 @@ def curves_of(run_dir: Path) -> list[dict]:
     """A run's per-iteration curves: its run.mcap's, or (a run still training, or stopped) its newest
     checkpoint's."""
     from runners.runner import newest_loadable_checkpoint
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     if (run_dir / "run.mcap").exists():
         return list(Artifact(run_dir / "run.mcap").messages("/train/iteration"))
@@ -146,7 +146,7 @@ def main(argv=None) -> int:
     rewards = [r for r in args.rewards.split(",") if r]
     # stages 1-2 once, before the parallel runs (two processes must not build one artifact twice)
     if any(needs_predictor(r, args.overrides) for r in rewards):
-        subprocess.run([sys.executable, "-m", "trackrl.predictor.train", "predictor=tiny", "device=cpu",
+        subprocess.run([sys.executable, "-m", "predictor.train", "predictor=tiny", "device=cpu",
                         "progress=false", *[o for o in args.overrides if o.split("=")[0].lstrip("+").startswith(
                             ("predictor", "source", "preprocess", "artifacts_dir"))]],
                        cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script from anywhere
 
-from trackrl.core.artifacts import Artifact  # noqa: E402
+from trackrl_core.artifacts import Artifact  # noqa: E402
 
 
 def figures(path: str, skip: int) -> dict:

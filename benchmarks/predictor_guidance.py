@@ -1,4 +1,4 @@
-"""Π_h guidance of several predictor artifacts side by side (trackrl/predictor/guidance.py).
+"""Π_h guidance of several predictor artifacts side by side (predictor/guidance.py).
 
     python benchmarks/predictor_guidance.py outputs/artifacts/predictor/*/predictor.mcap [--png out.png]
 
@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def load(path: str) -> tuple[str, dict, dict]:
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     art = Artifact(path)
     m = next(art.messages("/predictor/metrics"))

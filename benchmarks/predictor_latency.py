@@ -29,8 +29,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 
-from trackrl.predictor.incremental import IncrementalPredictor  # noqa: E402
-from trackrl.predictor.model import ModelConfig, build_model  # noqa: E402
+from predictor.incremental import IncrementalPredictor  # noqa: E402
+from predictor.model import ModelConfig, build_model  # noqa: E402
 
 TINY = dict(context=8, layers=2, heads=2, hidden=64, mlp_ratio=2, pointnet=[32, 64])
 

@@ -4,7 +4,7 @@ and what training-time input noise costs on clean validation inputs.
     python benchmarks/predictor_linear_baseline.py                   # stage-1 defaults (synthetic)
     python benchmarks/predictor_linear_baseline.py --lags 8 --sigmas 0,0.001,0.003,0.01 source=dexycb
 
-The model is ``trackrl.predictor.evaluate.fit_linear_ar`` (the ``linear_ar`` row of every stage-2
+The model is ``predictor.evaluate.fit_linear_ar`` (the ``linear_ar`` row of every stage-2
 evaluation table): x̂_{t+1} = x_t + Σ_j w_j (x_{t-j} - x_t), j = 1..lags-1, one weight per lag shared by
 all fingertips and axes, least squares on the training split with Gaussian noise σ added to its
 inputs (5 noisy copies), scored on the clean validation split from step ``lags`` on (mean Euclidean
@@ -41,9 +41,9 @@ def main() -> None:
     args, overrides = ap.parse_known_args()
     torch.set_num_threads(1)
     from data_pipeline import human_motion_artifact
-    from trackrl.predictor.data import load_motion
-    from trackrl.predictor.evaluate import fit_linear_ar
-    from trackrl.core.stage import compose
+    from predictor.data import load_motion
+    from predictor.evaluate import fit_linear_ar
+    from trackrl_core.stage import compose
 
     data = load_motion(human_motion_artifact(compose("predictor_train", overrides)))
 

@@ -27,9 +27,9 @@ def main():
     sigmas = [float(x) for x in args.sigmas.split(",")]
     if not any(o.startswith("predictor=") for o in overrides):
         overrides = ["predictor=tiny"] + overrides
-    from trackrl.predictor import predictor_artifact
-    from trackrl.predictor.artifact import metrics
-    from trackrl.core.stage import compose
+    from predictor import predictor_artifact
+    from predictor.artifact import metrics
+    from trackrl_core.stage import compose
 
     rows = []
     for sigma in sigmas:

@@ -26,7 +26,7 @@ for spec in "$@"; do
     name=${spec%%=*}
     over=${spec#*=}
     # shellcheck disable=SC2086  # the overrides are meant to split on spaces
-    python -m trackrl.predictor.train device="$device" progress=false $over > "$out/$name.log" 2>&1 &
+    python -m predictor.train device="$device" progress=false $over > "$out/$name.log" 2>&1 &
     pids+=("$!:$name")
     echo "[sweep] $name: $over (pid $!)"
 done

@@ -1,7 +1,7 @@
 # Stage 2: the human-motion predictor Π_h -> <artifacts_dir>/predictor/<key>/predictor.mcap
-#   python -m trackrl.predictor.train                       # paper model on stage-1 defaults (synthetic)
-#   python -m trackrl.predictor.train predictor=tiny        # small model, minutes on a CPU
-#   python -m trackrl.predictor.train predictor.train.input_noise=0.0 device=cuda
+#   python -m predictor.train                       # paper model on stage-1 defaults (synthetic)
+#   python -m predictor.train predictor=tiny        # small model, minutes on a CPU
+#   python -m predictor.train predictor.train.input_noise=0.0 device=cuda
 # Stage 1 runs first only if its artifact (key: source + preprocess) is missing.
 # Cache key: hash(predictor group, human_motion digest, schema version); never device/force/resume.
 defaults:

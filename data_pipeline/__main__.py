@@ -5,16 +5,16 @@ import sys
 import hydra
 
 from data_pipeline.build import build_human_motion
-from trackrl.core.stage import CONF_DIR, check_run_dir, user_errors
+from trackrl_core.stage import CONF_DIR, check_run_dir, user_errors
 
 
 def main() -> None:
     """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
     with user_errors():
         check_run_dir(sys.argv[1:])
-    from trackrl.core.preempt import exit_quietly
+    from trackrl_core.preempt import exit_quietly
 
-    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.core.preempt)
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)
         hydra_main()
 
 

@@ -22,14 +22,14 @@ from tqdm import tqdm
 from data_pipeline import frames, schema
 from data_pipeline.dexycb import DexYCBReader, SequenceError, find_sequences, input_fingerprint
 from data_pipeline.hand_motion import Clip, process
-from trackrl.core import foxglove
-from trackrl.core.artifacts import Artifact, ArtifactWriter
-from trackrl.core.cache import artifact_path, artifacts_dir, cache_key, cached
-from trackrl.core.errors import ArtifactError, ConfigError, DataError
-from trackrl.core.objects import DEXYCB_OBJECTS, surface_points
-from trackrl.core.config_schema import STAGE1
-from trackrl.core.stage import to_dict
-from trackrl.core.validation import validate
+from trackrl_core import foxglove
+from trackrl_core.artifacts import Artifact, ArtifactWriter
+from trackrl_core.cache import artifact_path, artifacts_dir, cache_key, cached
+from trackrl_core.errors import ArtifactError, ConfigError, DataError
+from trackrl_core.objects import DEXYCB_OBJECTS, surface_points
+from trackrl_core.config_schema import STAGE1
+from trackrl_core.stage import to_dict
+from trackrl_core.validation import validate
 
 log = logging.getLogger(__name__)
 CHOICES = {"long_gap": ("split", "skip"), "left_hand": ("mirror", "skip")}
@@ -92,7 +92,7 @@ def _skipped_sequences(path: Path) -> bool:
 
 def build_human_motion(cfg) -> Artifact:
     """The stage-1 job: :func:`human_motion_artifact` with ``cfg.force`` and ``cfg.strict``, after the
-    config is checked (:func:`trackrl.core.validation.validate`)."""
+    config is checked (:func:`trackrl_core.validation.validate`)."""
     validate(cfg, STAGE1)
     return human_motion_artifact(cfg, force=bool(cfg["force"]), strict=bool(cfg["strict"]))
 

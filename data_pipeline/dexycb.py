@@ -21,8 +21,8 @@ import numpy as np
 import yaml
 
 from data_pipeline import frames
-from trackrl.core.errors import DataError
-from trackrl.core.objects import DEXYCB_OBJECTS
+from trackrl_core.errors import DataError
+from trackrl_core.objects import DEXYCB_OBJECTS
 
 SUBJECT_DIR = re.compile(r"^\d{8}-subject-\d+$")
 NUM_JOINTS = 21

@@ -22,7 +22,7 @@ MIRROR_Y = np.diag([1.0, -1.0, 1.0])
 
 def parse_extrinsic(values, where: str) -> tuple[np.ndarray, np.ndarray]:
     """A DexYCB 3x4 row-major extrinsic (12 floats) -> (R [3,3], t [3]). ``where`` names the source."""
-    from trackrl.core.errors import DataError
+    from trackrl_core.errors import DataError
 
     a = np.asarray(values, dtype=np.float64)
     if a.shape != (12,) or not np.all(np.isfinite(a)):

@@ -2,7 +2,7 @@
 
 SCHEMA = the text below; the predictor (stage 2) reads exactly these names.
 
-File: ``<artifacts_dir>/human_motion/<key>/human_motion.mcap`` (see :mod:`trackrl.core.artifacts`).
+File: ``<artifacts_dir>/human_motion/<key>/human_motion.mcap`` (see :mod:`trackrl_core.artifacts`).
 All positions are in the canonical ``table`` frame (origin at the DexYCB AprilTag, z up, table
 surface z = 0, metres; :mod:`data_pipeline.frames`), sampled at the control rate ``fps``.
 
@@ -23,8 +23,8 @@ surface z = 0, metres; :mod:`data_pipeline.frames`), sampled at the control rate
 * attachment ``objects.npz``:
     ids             int64   [M]        DexYCB ids present in the data
     points          float32 [M, 100, 3] surface points in the object frame
-                    (trackrl.core.objects.surface_points(name, 100, preprocess.points_seed, models_dir))
-Log times are wall-clock (see :mod:`trackrl.core.artifacts`): ``/sequences`` and ``/summary`` at writing,
+                    (trackrl_core.objects.surface_points(name, 100, preprocess.points_seed, models_dir))
+Log times are wall-clock (see :mod:`trackrl_core.artifacts`): ``/sequences`` and ``/summary`` at writing,
 ``/viz/scene`` after them at the control rate.
 
 * JSON channel ``/sequences``: one message per sequence:
@@ -40,7 +40,7 @@ Log times are wall-clock (see :mod:`trackrl.core.artifacts`): ``/sequences`` and
 
 from __future__ import annotations
 
-from trackrl.core.schemas import INT, INT_LIST, NUM, STR, STR_LIST, obj
+from trackrl_core.schemas import INT, INT_LIST, NUM, STR, STR_LIST, obj
 
 STAGE = "human_motion"
 SCHEMA_VERSION = 1

@@ -40,10 +40,10 @@ import yaml
 from data_pipeline import frames
 from data_pipeline.schema import FINGERTIP_JOINTS, MAX_OBJECTS
 from data_pipeline.synthetic_motion import centred_mesh, episode
-from trackrl.core import atomic
-from trackrl.core.cache import cache_key
-from trackrl.core.errors import ConfigError
-from trackrl.core.objects import DEXYCB_OBJECTS
+from trackrl_core import atomic
+from trackrl_core.cache import cache_key
+from trackrl_core.errors import ConfigError
+from trackrl_core.objects import DEXYCB_OBJECTS
 
 # Bump when the generated data change for the same config: it enters the dataset folder key
 # and the stage-1 cache key, so stale data and artifacts are not reused.

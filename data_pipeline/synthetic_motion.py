@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from trackrl.core.objects import DEXYCB_OBJECTS, load_mesh
+from trackrl_core.objects import DEXYCB_OBJECTS, load_mesh
 
 # Per finger: MCP offset in the hand frame (forward, lateral) for a scale-1 hand, bone lengths
 # (proximal, middle, distal) in metres. Thumb: CMC offset, then metacarpal/proximal/distal.

@@ -13,7 +13,7 @@ A handed command is a factory ``f(env) -> term``; a term has ``command`` (the te
 observation, :func:`envs.observations.critic_state`) and ``log`` (merged into ``extras["log"]``).
 
 :class:`PredictedKeypoints` — Π_h's prediction of the next fingertips, from the incremental decoder of
-the stage-2 predictor (``trackrl.predictor.IncrementalPredictor``, built by the stage-3 assembly and
+the stage-2 predictor (``predictor.IncrementalPredictor``, built by the stage-3 assembly and
 duck-typed here: ``meta``, ``num_envs``, ``reset(env_ids)``, ``step(keypoints, clouds, object_mask,
 label) -> [N, 5, 3]``, one token per control step, per-world KV cache).
 
@@ -62,8 +62,8 @@ import time
 
 import torch
 
-from trackrl.core.errors import ArtifactError, ConfigError, TrackrlError
-from trackrl.core.objects import NUM_LABELS
+from trackrl_core.errors import ArtifactError, ConfigError, TrackrlError
+from trackrl_core.objects import NUM_LABELS
 
 
 def check_predictor_fits(meta: dict, env, where: str) -> None:

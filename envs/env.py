@@ -51,9 +51,9 @@ from envs.robots import load_robot
 from envs.tasks import scene
 from envs.tasks.registry import make_task
 from envs.terminations import Terminations
-from trackrl.core.devices import resolve_device
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.devices import resolve_device
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import compose, to_dict
 
 PER_WORLD_FIELDS = scene.GEOM_FIELDS + scene.BODY_FIELDS + ("geom_friction",)
 
@@ -64,7 +64,7 @@ def make_env(overrides=(), config_name: str = "env") -> "TrackEnv":
 
 
 def _warp_device(device: str) -> str:
-    """The warp device of the resolved ``device`` (:func:`trackrl.core.devices.resolve_device`): warp
+    """The warp device of the resolved ``device`` (:func:`trackrl_core.devices.resolve_device`): warp
     names GPUs by index and must see the GPU torch sees."""
     device = resolve_device(device)
     if device == "cpu":

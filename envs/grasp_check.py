@@ -35,8 +35,8 @@ from envs.env import PER_WORLD_FIELDS, TrackEnv, make_env
 from envs.robots import scripted
 from envs.robots.grasps import load_grasps
 from envs.robots.spec import RobotSpec
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import to_dict
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import to_dict
 
 LIFT = 0.20     # m the palm rises after closing (COM ends < the 0.35 m where grasp_lift's goal begins)
 HOLD = 2.0      # s held at the top (the issue's 2 s)
@@ -83,7 +83,7 @@ PLAN_ARM_SPEED = 2.0   # rad/s at a = 1 while the scripted grasp drives the arm
 
 def check_env(robot: str, obj: str, corner: str, yaw: float, overrides=()) -> TrackEnv:
     """One world of grasp_lift holding ``obj`` at the origin, yaw ``yaw``, the arm exactly at home."""
-    from trackrl.core.stage import compose
+    from trackrl_core.stage import compose
 
     task = to_dict(compose("env", ["task=grasp_lift"]))["task"]
     if obj not in task["objects"]:

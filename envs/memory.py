@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from trackrl.core.atomic import readable_size
-from trackrl.core.errors import ConfigError
+from trackrl_core.atomic import readable_size
+from trackrl_core.errors import ConfigError
 
 
 def _bytes(obj, seen: set[int]) -> int:

@@ -16,7 +16,7 @@ history groups a reward preset asks for, below):
     (Proprioception in the paper's sense: all of it follows from the joint state by forward
     kinematics; the palm and fingertip positions are given explicitly so that a small MLP can relate
     them to the object clouds, which are in the same frame.)
-``cloud`` [N, O*P*3] — O object clouds of P points (``trackrl.core.objects.surface_points``, the same
+``cloud`` [N, O*P*3] — O object clouds of P points (``trackrl_core.objects.surface_points``, the same
     points stage 1 uses) moved by the current object poses, world (table) frame, flattened object-
     major (object, point, xyz). O = the task's object slots (grasp 1, clutter 3, throw 1, cabinet 1:
     points on the drawer handle and front panel). Clutter shows its slots in a per-episode random
@@ -60,8 +60,8 @@ import torch
 from tensordict import TensorDict
 
 from envs.terms import OBSERVATION, Term, load_terms, task_yaml
-from trackrl.core.errors import ConfigError
-from trackrl.core.objects import NUM_LABELS
+from trackrl_core.errors import ConfigError
+from trackrl_core.objects import NUM_LABELS
 
 GROUPS = ("policy", "critic")   # the groups a task adds terms to (the cloud group is the task's clouds)
 

@@ -27,8 +27,8 @@ from typing import Iterator
 import mujoco
 from omegaconf import OmegaConf
 
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import CONF_DIR, to_dict
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import CONF_DIR, to_dict
 
 SIM_CONFIG = CONF_DIR / "sim" / "default.yaml"
 KINDS = ("hand", "arm", "object", "world")

@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from trackrl.core.config_schema import OPT, F
-from trackrl.core.errors import ConfigError
+from trackrl_core.config_schema import OPT, F
+from trackrl_core.errors import ConfigError
 
 # the rules of those keys, relative to ``task`` (a task's KEYS include them: envs/tasks/base.py); optional,
 # as the curriculum is (a task yaml without ``pregrasp`` has none)

@@ -32,7 +32,7 @@ from dataclasses import replace
 import torch
 
 from envs.terms import REWARD, Term, load_term, task_yaml
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 
 # ------------------------------------------------------------------ terms (plain functions)

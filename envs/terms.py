@@ -21,7 +21,7 @@ from typing import Callable
 
 import torch
 
-from trackrl.core.errors import ConfigError, TrackrlError
+from trackrl_core.errors import ConfigError, TrackrlError
 
 
 @dataclass(frozen=True)

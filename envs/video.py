@@ -8,7 +8,7 @@ Each frame shows the world at one step with the robot's mapped fingertips kʳ (b
 Π_h's predictions k̂ʰ for the same step (orange), under a free camera that looks at the midpoint of
 hand and target object and backs off with their separation (smoothed over frames). The GL backend
 is MuJoCo's ``MUJOCO_GL``, read when Python imports mujoco (entry points call
-:func:`trackrl.core.stage.headless_gl` first).
+:func:`trackrl_core.stage.headless_gl` first).
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from envs.replay import HostReplay
-from trackrl.core.atomic import atomic_path
-from trackrl.core.errors import ConfigError
-from trackrl.core.foxglove import FINGERTIPS_RGBA, PREDICTION_RGBA
+from trackrl_core.atomic import atomic_path
+from trackrl_core.errors import ConfigError
+from trackrl_core.foxglove import FINGERTIPS_RGBA, PREDICTION_RGBA
 
 
 def _camera(cam, target: np.ndarray, distance: float, c: dict) -> None:

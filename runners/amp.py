@@ -45,7 +45,7 @@ import torch
 import torch.nn as nn
 
 from runners.ppo import CappedLrPPO
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 
 def style_reward(d: torch.Tensor) -> torch.Tensor:
@@ -113,7 +113,7 @@ class HumanWindows:
 
 def load_human_fingertips(human_motion) -> dict:
     """``motion.npz`` of the stage-1 artifact named by ``human_motion`` (its config or an Artifact)."""
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
     from data_pipeline import human_motion_artifact, schema
 
     if isinstance(human_motion, (str, os.PathLike)):

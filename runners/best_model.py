@@ -31,7 +31,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 TAIL = 10   # iterations averaged for the score: one iteration's success rate is noisy
 

@@ -10,7 +10,7 @@ groups are computed by the env's functions (:func:`envs.observations.policy_obs`
   sequence's grasped object id);
 * ``cloud``: slot 0 = the grasped object, then the other scene objects in order (zeros if the task has
   more slots than the scene has objects), shown in a random slot order per sequence as the env does
-  per episode (``task.cloud_order``), points from :func:`trackrl.core.objects.surface_points` with the
+  per episode (``task.cloud_order``), points from :func:`trackrl_core.objects.surface_points` with the
   task's ``num_points``/``cloud_seed`` — the env's clouds — moved by the human object poses;
 * action at t: the step to the frame t+1 in the env's convention (:func:`envs.robots.spec.action_to_ctrl`):
   arm (q_{t+1} - q_t) / (arm_speed dt) clipped to [-1, 1], hand absolute [-1, 1] over the ctrl range.
@@ -39,7 +39,7 @@ import torch
 from tensordict import TensorDict
 
 from runners.ppo import CappedLrPPO
-from trackrl.core.errors import ArtifactError, ConfigError, DataError
+from trackrl_core.errors import ArtifactError, ConfigError, DataError
 
 
 def bc_weight(iteration: int, lambda0: float, lambda1: float) -> float:
@@ -66,7 +66,7 @@ def _quat_matrix(q: np.ndarray) -> np.ndarray:
 def demo_dataset(env, demos: dict, where: str, max_error_mm: float = 50.0) -> tuple[TensorDict, torch.Tensor, dict]:
     """(obs TensorDict {policy, cloud} [M, ...], actions [M, n_a], info) from ``demos.npz`` arrays."""
     from envs import observations
-    from trackrl.core.objects import object_name, surface_points
+    from trackrl_core.objects import object_name, surface_points
 
     robot, dev = env.robot, env.device
     fps, dt = float(demos["fps"]), float(env.control_dt)
@@ -177,7 +177,7 @@ class DAPGPPO(CappedLrPPO):
 
     # ------------------------------------------------------------ demos
     def attach_demos(self, env) -> None:
-        from trackrl.core.artifacts import Artifact
+        from trackrl_core.artifacts import Artifact
         from runners.retarget import DEMOS, SCHEMA_VERSION, STAGE, retargeted_artifact
 
         c = self.demo_cfg

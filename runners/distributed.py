@@ -6,7 +6,7 @@ initialises an NCCL process group (NCCL only: there is no CPU/gloo path), broadc
 and critic before learning, all-reduces gradients (and the adaptive-KL mean) each update, and disables
 TensorBoard and checkpoints on ranks != 0. This module holds the rest, the rank rules of trackrl:
 
-* :class:`RankInfo` (from torchrun's env vars), which :func:`trackrl.core.devices.resolve_device` takes:
+* :class:`RankInfo` (from torchrun's env vars), which :func:`trackrl_core.devices.resolve_device` takes:
   ``device=cuda``/``auto`` becomes ``cuda:LOCAL_RANK`` for the env (warp), PPO and the rank's own Π_h
   copy; ``device=cpu`` or a ``LOCAL_RANK`` without a visible GPU is a :class:`ConfigError`.
 * :func:`rank_seed`: rank r seeds env, torch and numpy with ``seed + r * RANK_SEED_STRIDE`` so ranks
@@ -37,7 +37,7 @@ from typing import Iterator, Mapping
 
 import torch
 
-from trackrl.core.errors import ConfigError, TrackrlError
+from trackrl_core.errors import ConfigError, TrackrlError
 
 RANK_SEED_STRIDE = 10_007      # far beyond the seed sweeps (seed=0,1,2...): rank 1 of seed 0 != seed 1
 WAIT_ENV = "TRACKRL_RANK_WAIT_S"

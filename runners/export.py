@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackrl.core import atomic
+from trackrl_core import atomic
 
 
 def policy_metadata(env, obs_groups: list[str]) -> dict:
@@ -65,7 +65,7 @@ def export_actor_onnx(actor: torch.nn.Module, path: str | os.PathLike, metadata:
     dynamic = {name: {0: "batch"} for name in [*model.input_names, *model.output_names]}
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
-        buf = io.BytesIO()   # in memory: the file appears only once, complete (trackrl.core.atomic)
+        buf = io.BytesIO()   # in memory: the file appears only once, complete (trackrl_core.atomic)
         torch.onnx.export(model, dummy, buf, export_params=True, opset_version=18,
                           input_names=model.input_names, output_names=model.output_names,
                           dynamic_axes=dynamic, dynamo=False)

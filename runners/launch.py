@@ -6,7 +6,7 @@ into the folder. Left there, a *first* launch's record would make the corrected 
 of the refused config, refused again with the failed one's values. :func:`guard` (a folder typed as
 ``hydra.run.dir``) therefore
 
-1. refuses a folder whose job still runs (:mod:`trackrl.core.run_lock`) before anything is created, and for
+1. refuses a folder whose job still runs (:mod:`trackrl_core.run_lock`) before anything is created, and for
    a sweep (``-m``) a typed ``hydra.sweep.dir`` whose job folders are held the same way;
 2. takes the folder's lock and restores a relaunch's saved config (:mod:`runners.relaunch`);
 3. if the job does not accept the launch (:func:`accept`, called by :func:`runners.train.train` once
@@ -27,7 +27,7 @@ from typing import Iterator
 
 from runners import resume
 from runners.relaunch import override_key, override_value, restore_run_overrides
-from trackrl.core import atomic, run_lock
+from trackrl_core import atomic, run_lock
 
 _accepted: set[Path] = set()   # run folders whose launch the job accepted (its record kept)
 
@@ -95,7 +95,7 @@ def _undo(run_dir: Path, existed: bool, before: set[str], since: float) -> None:
 def guard(args: list[str]) -> Iterator[list[str]]:
     """The command-line arguments to hand to Hydra, with the typed run folder locked for the block
     (see the module docstring)."""
-    from trackrl.core.stage import check_internal_choices, check_run_dir
+    from trackrl_core.stage import check_internal_choices, check_run_dir
 
     check_internal_choices(args)
     if any(a.startswith("-") for a in args):     # multirun, Hydra's own flags: jobs lock their folders

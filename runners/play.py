@@ -3,7 +3,7 @@
 1. Read the run folder: its saved config (``run.mcap``'s, resolved as the run used it; else
    ``.hydra/config.yaml`` of a run still training or killed; one saved by an earlier version in
    today's keys, :mod:`runners.saved_config`) and a checkpoint (``checkpoint=`` or the newest
-   ``model_<it>.pt``). Every bad input is one :class:`~trackrl.core.errors.ConfigError` before the
+   ``model_<it>.pt``). Every bad input is one :class:`~trackrl_core.errors.ConfigError` before the
    env is built.
 2. Build the run's env with ``num_envs`` worlds and the play's ``seed`` (:func:`runners.stage3.build_env`;
    the Π_h command gets the run's predictor artifact, so Π_h's predictions are drawn too), load the
@@ -26,11 +26,11 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from trackrl.core.config_schema import PLAY_COMMAND
-from trackrl.core.errors import ArtifactError, ConfigError
-from trackrl.core.schemas import BOOL, INT, INT_OR_NULL, NUM_OR_NULL, STR, STR_OR_NULL, obj
-from trackrl.core.stage import setup_torch, to_dict
-from trackrl.core.validation import check_output_folder, validate
+from trackrl_core.config_schema import PLAY_COMMAND
+from trackrl_core.errors import ArtifactError, ConfigError
+from trackrl_core.schemas import BOOL, INT, INT_OR_NULL, NUM_OR_NULL, STR, STR_OR_NULL, obj
+from trackrl_core.stage import setup_torch, to_dict
+from trackrl_core.validation import check_output_folder, validate
 
 STAGE = "play"
 SCHEMA_VERSION = 1
@@ -55,7 +55,7 @@ def run_config(run_dir: Path) -> dict:
     """The run's saved config: run.mcap's metadata (resolved), else .hydra/config.yaml; in today's
     keys (:func:`runners.saved_config.current`)."""
     from runners.saved_config import current
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     if (run_dir / "run.mcap").exists():
         try:
@@ -93,7 +93,7 @@ def _predictor_from_run(run_dir: Path, reward: dict) -> None:
     """Point the Π_h command at the predictor artifact the run used: the folder's own
     ``predictor.mcap`` (a kept model, runners/best_model.py), else the one run.mcap names."""
     from runners.stage3 import PI_H, needs_pi_h
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     if not needs_pi_h(reward):
         return
@@ -139,8 +139,8 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     from runners.run_artifact import write_rollout
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
     from runners.stage3 import build_env, pi_h_of, predictor_of
-    from trackrl.core.devices import resolve_device
-    from trackrl.core.artifacts import ArtifactWriter, file_digest
+    from trackrl_core.devices import resolve_device
+    from trackrl_core.artifacts import ArtifactWriter, file_digest
 
     p = validate(cfg, PLAY_COMMAND, probe=False)   # types and ranges of every key, before any work
     if not p.get("run"):

@@ -52,7 +52,7 @@ import torch
 from rsl_rl.algorithms import PPO
 
 from runners.models import PointNetEncoder
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 ACTION_SOFT_BOUND = 1.1   # rl_games' soft bound of the bounds loss (actions are clipped to [-1, 1])
 

@@ -12,7 +12,7 @@ of the new ones, the result is composed and compared with the saved config. Keys
 with both values, before anything is written; ``resume=true`` accepts them (continue the checkpoint
 with the new values, e.g. a higher ``agent.max_iterations``) and ``resume=false`` starts over in the
 folder with the config as typed. The combined config is validated here too
-(:func:`trackrl.core.validation.validate`), so a bad value never reaches Hydra's record either.
+(:func:`trackrl_core.validation.validate`), so a bad value never reaches Hydra's record either.
 Multirun (``-m``) and Hydra's own flags (``--help``, ``--cfg``...) are left to Hydra.
 """
 
@@ -21,8 +21,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from runners.resume import FREE_KEYS, comparable, differences
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import override_value  # noqa: F401 (runners.launch imports it from here)
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import override_value  # noqa: F401 (runners.launch imports it from here)
 
 RUN_DIR_KEYS = ("hydra.run.dir", "+hydra.run.dir", "++hydra.run.dir")
 
@@ -68,7 +68,7 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
     run_dir = next((override_value(a) for a in args if "=" in a and override_key(a) == "hydra.run.dir"), None)
     if run_dir is None:
         return args
-    from trackrl.core.stage import check_run_dir
+    from trackrl_core.stage import check_run_dir
 
     check_run_dir(args)                          # Hydra would fail on an unwritable one with a traceback
     record = Path(run_dir) / ".hydra"
@@ -79,9 +79,9 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
         return args                                  # start over in this folder, with the config as typed
     from omegaconf import OmegaConf
 
-    from trackrl.core.config_schema import STAGE3
-    from trackrl.core.stage import compose
-    from trackrl.core.validation import validate
+    from trackrl_core.config_schema import STAGE3
+    from trackrl_core.stage import compose
+    from trackrl_core.validation import validate
 
     saved_overrides = []
     if (record / "overrides.yaml").is_file():

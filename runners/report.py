@@ -34,9 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from trackrl.core import atomic
-from trackrl.core.errors import ArtifactError, DataError
-from trackrl.core.validation import check_output_folder
+from trackrl_core import atomic
+from trackrl_core.errors import ArtifactError, DataError
+from trackrl_core.validation import check_output_folder
 
 METHOD_ORDER = ["ours", "dense", "task", "amp", "dapg", "amp_dense", "dapg_dense"]
 METHOD_LABEL = {"ours": "Ours (r_track + λ·r_task)", "dense": "PPO-DenseReward", "task": "PPO-TaskReward",
@@ -119,7 +119,7 @@ def _why_missing(run_dir: Path) -> str:
 
 
 def load_run(run_dir: Path, last: float = 0.1) -> Run | Failed:
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
     from runners.run_artifact import ITERATION_TOPIC, SCHEMA_VERSION, STAGE
 
     path = run_dir / "run.mcap"

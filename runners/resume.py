@@ -1,7 +1,7 @@
 """``resume`` (conf/run.yaml): whether a run continues the checkpoint found in its folder.
 
 ``resume: auto`` (the default) lets a relaunched job — Slurm requeueing it after preemption or a
-time limit (:mod:`trackrl.core.preempt`), or a sweep launched again with ``hydra.sweep.dir=<its folder>``
+time limit (:mod:`trackrl_core.preempt`), or a sweep launched again with ``hydra.sweep.dir=<its folder>``
 — carry on where it stopped, without anyone typing ``resume=true``. In the run folder:
 
 * ``run.mcap`` of the same config: the run is finished; it is not trained again (``train()``
@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from runners.runner import newest_loadable_checkpoint
-from trackrl.core import atomic
-from trackrl.core.errors import ArtifactError, ConfigError
+from trackrl_core import atomic
+from trackrl_core.errors import ArtifactError, ConfigError
 
 FREE_KEYS = ("resume", "force", "progress", "profile")   # how a run is launched, not what it trains
 _MISSING = object()
@@ -125,7 +125,7 @@ def plan(mode, run_dir: Path, config: dict) -> ResumePlan:
     artifact = run_dir / "run.mcap"
     if artifact.exists():
         from runners.run_artifact import SCHEMA_VERSION, STAGE
-        from trackrl.core.artifacts import Artifact
+        from trackrl_core.artifacts import Artifact
 
         _refuse_other_config(mine, Artifact(artifact, stage=STAGE, schema_version=SCHEMA_VERSION).meta.config,
                              f"{artifact} (a finished run)")
@@ -141,7 +141,7 @@ def plan(mode, run_dir: Path, config: dict) -> ResumePlan:
 def finished_run(artifact: Path) -> dict:
     """A finished run's numbers from its run.mcap: ``summary``, ``curves``, ``eval``."""
     from runners.run_artifact import ITERATION_TOPIC, SCHEMA_VERSION, STAGE
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     art = Artifact(artifact, stage=STAGE, schema_version=SCHEMA_VERSION)
     summary = next(iter(art.messages("/run/summary")), None)

@@ -43,11 +43,11 @@ import mujoco
 import numpy as np
 import torch
 
-from trackrl.core.artifacts import Artifact, ArtifactWriter
-from trackrl.core.cache import artifacts_dir, cache_key, cached
-from trackrl.core.errors import ConfigError, DataError
-from trackrl.core.schemas import INT, NUM, STR, obj
-from trackrl.core.stage import to_dict
+from trackrl_core.artifacts import Artifact, ArtifactWriter
+from trackrl_core.cache import artifacts_dir, cache_key, cached
+from trackrl_core.errors import ConfigError, DataError
+from trackrl_core.schemas import INT, NUM, STR, obj
+from trackrl_core.stage import to_dict
 
 STAGE = "retargeted"
 SCHEMA_VERSION = 1

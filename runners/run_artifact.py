@@ -1,11 +1,11 @@
 """``run.mcap``: the stage-3 artifact of one training run (stage ``run``, schema version 1).
 
-SCHEMA (version 1), on top of the common layout of :mod:`trackrl.core.artifacts`:
+SCHEMA (version 1), on top of the common layout of :mod:`trackrl_core.artifacts`:
 
 metadata ``trackrl``
     ``config``    the run's resolved Hydra config
     ``upstream``  ``{"predictor": <sha256 of the stage-2 predictor.mcap>}`` (empty for reward=task/dense)
-Log times are wall-clock ns (:mod:`trackrl.core.artifacts`): each iteration when it was logged, the eval
+Log times are wall-clock ns (:mod:`trackrl_core.artifacts`): each iteration when it was logged, the eval
 rollout after the last one at its control rate, the summaries after that.
 
 JSON channels (schemas: ``ITERATION_SCHEMA``, ``EVAL_SUMMARY_SCHEMA``, ``RUN_SUMMARY_SCHEMA``)
@@ -28,7 +28,7 @@ JSON channels (schemas: ``ITERATION_SCHEMA``, ``EVAL_SUMMARY_SCHEMA``, ``RUN_SUM
         ``world_size`` (torchrun processes, 1 GPU each; ``agent_steps`` counts all of them).
 Foxglove channels of the evaluation rollout (:mod:`runners.rollout`: deterministic, from a reset;
 one message per step, the shown worlds side by side ``world_spacing`` m apart along y; frames of
-:mod:`trackrl.core.foxglove_scene`; the layout ``docs/foxglove_layout.json`` shows them)
+:mod:`trackrl_core.foxglove_scene`; the layout ``docs/foxglove_layout.json`` shows them)
     ``/eval/model``       ``foxglove.SceneUpdate``: the scene's bodies (robot, table, objects as
         meshes, drawer, bin) as frame-locked entities, at the first step and again for an object
         slot whose mesh changed (a world reset mid-rollout).
@@ -53,9 +53,9 @@ from pathlib import Path
 
 import numpy as np
 
-from trackrl.core.artifacts import ArtifactWriter
-from trackrl.core.foxglove import FINGERTIPS_RGBA, PREDICTION_RGBA
-from trackrl.core.schemas import ANY_MAP, BOOL, INT, INT_OR_NULL, NUM, NUM_MAP, NUM_OR_NULL, STR, STR_OR_NULL, obj
+from trackrl_core.artifacts import ArtifactWriter
+from trackrl_core.foxglove import FINGERTIPS_RGBA, PREDICTION_RGBA
+from trackrl_core.schemas import ANY_MAP, BOOL, INT, INT_OR_NULL, NUM, NUM_MAP, NUM_OR_NULL, STR, STR_OR_NULL, obj
 
 STAGE = "run"
 SCHEMA_VERSION = 1
@@ -82,7 +82,7 @@ RUN_SUMMARY_SCHEMA = obj({
 
 
 def _markers(arrays: dict, t: int, spacing: float, timestamp_ns: int):
-    from trackrl.core.foxglove import scene_update
+    from trackrl_core.foxglove import scene_update
 
     entities = {}
     for w in range(arrays["fingertips"].shape[1]):
@@ -93,7 +93,7 @@ def _markers(arrays: dict, t: int, spacing: float, timestamp_ns: int):
 
 
 def _cloud(arrays: dict, t: int, spacing: float, timestamp_ns: int):
-    from trackrl.core.foxglove import point_cloud
+    from trackrl_core.foxglove import point_cloud
 
     pts = []
     for w in range(arrays["clouds"].shape[1]):
@@ -107,7 +107,7 @@ def write_rollout(w: ArtifactWriter, arrays: dict, model, spacing: float) -> Non
     env's ``mj_model`` (None: markers and clouds only)."""
     from envs.replay import VARIANT_FIELDS, HostReplay
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-    from trackrl.core.foxglove_scene import body_entities, drawn_bodies, frame_transforms
+    from trackrl_core.foxglove_scene import body_entities, drawn_bodies, frame_transforms
 
     start, dt_ns = w.timeline(), int(round(float(arrays["dt"]) * 1e9))
     replay = HostReplay(model, arrays["variant_geoms"]) if model is not None else None

@@ -35,8 +35,8 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
 
-from trackrl.core import atomic, preempt
-from trackrl.core.errors import ConfigError, TrackrlError
+from trackrl_core import atomic, preempt
+from trackrl_core.errors import ConfigError, TrackrlError
 
 CHECKPOINT_RE = re.compile(r"model_(\d+)\.pt$")
 
@@ -198,7 +198,7 @@ class CurveLogger(Logger):
                   f"ms per step = {100 * row['pi_h_share']:.1f}% of env step time")
         if it + 1 < total_it and self._out_of_time():
             raise TimeBudgetReached(int(it))
-        if it + 1 < total_it:  # a stop signal (trackrl.core.preempt) after the last iteration changes nothing
+        if it + 1 < total_it:  # a stop signal (trackrl_core.preempt) after the last iteration changes nothing
             preempt.check("iteration", int(it), self.gpu_world_size, self.device)
 
 
@@ -231,7 +231,7 @@ class TrackrlRunner(OnPolicyRunner):
         infos["torch_rng"] = torch.get_rng_state()
         if torch.cuda.is_available() and str(self.device).startswith("cuda"):
             infos["cuda_rng"] = torch.cuda.get_rng_state(torch.device(self.device))
-        # rsl-rl's save, written to a temporary name and renamed (trackrl.core.atomic): a job killed mid-write
+        # rsl-rl's save, written to a temporary name and renamed (trackrl_core.atomic): a job killed mid-write
         # (a scheduler's SIGKILL after its grace time) leaves the previous checkpoint as the newest
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration

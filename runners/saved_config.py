@@ -61,7 +61,7 @@ def with_task_terms(c: dict) -> dict:
     task = c.get("task") or {}
     if all(k in task for k in TASK_KEYS):
         return c
-    from trackrl.core.stage import compose, to_dict
+    from trackrl_core.stage import compose, to_dict
 
     now = to_dict(compose("env", [f"task={task.get('name')}"]))["task"]
     return {**c, "task": {**{k: now[k] for k in TASK_KEYS}, **task}}

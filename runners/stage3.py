@@ -8,7 +8,7 @@ Used by ``runners/train.py`` (training), ``runners/play.py`` (watching a policy:
    ``artifact`` names, else the cache's for the run's ``source``/``preprocess``/``predictor`` groups,
    trained now with stage 1 if missing), loads Π_h once and hands the env the command that decodes it
    incrementally (:func:`pi_h_command`: an :class:`envs.commands.PredictedKeypoints` over a
-   :class:`trackrl.predictor.IncrementalPredictor` for the env's worlds and object slots, with the
+   :class:`predictor.IncrementalPredictor` for the env's worlds and object slots, with the
    ``speed`` group's CUDA-graph / prefetch / label-check switches and ``profile``). Its digest
    becomes the run's upstream.
 2. The env: ``TrackEnv`` reads its keys (conf/env.yaml's: task, robot, sim, reward, num_envs, device,
@@ -37,11 +37,11 @@ from runners import distributed
 from runners.distributed import RankInfo, rank_seed, writer_first
 from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
 from runners.speed import apply_speed
-from trackrl.core.artifacts import Artifact
-from trackrl.core.errors import ConfigError
-from trackrl.core.objects import NUM_LABELS
-from trackrl.predictor import SCHEMA_VERSION as PREDICTOR_SCHEMA_VERSION, STAGE as PREDICTOR_STAGE
-from trackrl.predictor import IncrementalPredictor, load_predictor, predictor_artifact
+from trackrl_core.artifacts import Artifact
+from trackrl_core.errors import ConfigError
+from trackrl_core.objects import NUM_LABELS
+from predictor import SCHEMA_VERSION as PREDICTOR_SCHEMA_VERSION, STAGE as PREDICTOR_STAGE
+from predictor import IncrementalPredictor, load_predictor, predictor_artifact
 
 PI_H = "pi_h"   # the command of Π_h's prediction (reward.commands.pi_h; envs.rewards:track reads it)
 DTYPES = ("float32", "bfloat16")
@@ -67,7 +67,7 @@ def predictor_of(c: dict) -> Artifact | None:
 
 def check_predictor_config(c: dict) -> None:
     """Refuse, before stage 2 trains it, a Π_h config that cannot serve the task: its label vocabulary
-    must be the task's (:data:`trackrl.core.objects.NUM_LABELS`), its cloud size the task's ``num_points``
+    must be the task's (:data:`trackrl_core.objects.NUM_LABELS`), its cloud size the task's ``num_points``
     and its object slots at least the task's objects (:func:`envs.commands.check_predictor_fits`
     checks a trained one the same way)."""
     if not needs_pi_h(c["reward"]) or c["reward"]["commands"][PI_H].get("artifact"):

@@ -10,7 +10,7 @@ Order of work:
    group's options). The end-to-end benchmark builds the same pieces with it.
 3. ``resume`` (``auto``: when they are this config's) loads the newest checkpoint there, and a run
    that already finished there is not trained again; learn up to ``agent.max_iterations``. A stop
-   signal (:mod:`trackrl.core.preempt`) ends learning after the current iteration with a checkpoint.
+   signal (:mod:`trackrl_core.preempt`) ends learning after the current iteration with a checkpoint.
 4. Reset the worlds and roll the deterministic policy out for ``eval.steps`` steps (recorded:
    :mod:`runners.rollout`), export the actor to ONNX (with the observation layout, joint names and
    action scaling as metadata), write ``run.mcap`` (:mod:`runners.run_artifact`) in the run folder.
@@ -39,12 +39,12 @@ from runners.rollout import rollout
 from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner
 from runners.stage3 import build_stage3, check_predictor_config
-from trackrl.core import atomic, preempt, run_lock
-from trackrl.core.config_schema import STAGE3
-from trackrl.core.devices import resolve_device
-from trackrl.core.errors import TrackrlError
-from trackrl.core.stage import setup_torch
-from trackrl.core.validation import check_writable, validate
+from trackrl_core import atomic, preempt, run_lock
+from trackrl_core.config_schema import STAGE3
+from trackrl_core.devices import resolve_device
+from trackrl_core.errors import TrackrlError
+from trackrl_core.stage import setup_torch
+from trackrl_core.validation import check_writable, validate
 
 
 @dataclass
@@ -88,7 +88,7 @@ def _finished(artifact: Path, run_dir: Path, rank: RankInfo) -> RunResult:
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
     ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None). The run
-    folder is locked while it runs (:mod:`trackrl.core.run_lock`: a second job there is refused)."""
+    folder is locked while it runs (:mod:`trackrl_core.run_lock`: a second job there is refused)."""
     rank = rank or RankInfo.from_env()
     run_dir = Path(run_dir or cfg.get("run_dir") or "outputs/run/manual").absolute()
     try:

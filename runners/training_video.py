@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from runners.rollout import Recorder
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 
 class TrainingVideo:

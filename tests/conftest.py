@@ -10,7 +10,7 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from trackrl.core.stage import headless_gl  # noqa: E402
+from trackrl_core.stage import headless_gl  # noqa: E402
 
 headless_gl()  # before anything imports mujoco
 
@@ -42,6 +42,6 @@ def human_motion_overrides(tmp_path_factory) -> list[str]:
 @pytest.fixture(scope="session")
 def human_motion_artifact(human_motion_overrides):
     from data_pipeline import build_human_motion
-    from trackrl.core.stage import compose
+    from trackrl_core.stage import compose
 
     return build_human_motion(compose("data_pipeline", human_motion_overrides))

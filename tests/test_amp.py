@@ -13,7 +13,7 @@ import torch
 from envs.observations import FingertipWindow
 from runners.amp import (HumanWindows, StyleDiscriminator, discriminator_loss, make_discriminator,
                          relative_windows, style_reward)
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 torch.set_num_threads(1)
 
@@ -122,7 +122,7 @@ def test_env_keeps_and_resets_per_world_windows_and_d_trains_on_them():
 @pytest.fixture(scope="module")
 def amp_run(human_motion_overrides, human_motion_artifact, tmp_path_factory):
     from runners.train import train
-    from trackrl.core.stage import compose
+    from trackrl_core.stage import compose
 
     # episodes of one iteration's 4 steps: every iteration ends (and logs) an episode in every world
     cfg = compose("run", human_motion_overrides + ["scale=smoke", "reward=amp", "episode_length=4"])
@@ -130,7 +130,7 @@ def amp_run(human_motion_overrides, human_motion_artifact, tmp_path_factory):
 
 
 def test_amp_run_trains_the_discriminator_each_iteration(amp_run, human_motion_artifact):
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     assert [set(r["loss"]) >= {"amp_disc", "amp_gp", "surrogate", "amp_style_reward"} for r in amp_run.curves] == [True, True]
     assert all(0 < r["loss"]["amp_style_reward"] <= 0.1 for r in amp_run.curves)   # r_style in [0, 1] x 0.1
@@ -142,7 +142,7 @@ def test_amp_run_trains_the_discriminator_each_iteration(amp_run, human_motion_a
 
 
 def test_amp_dense_preset_uses_dense_terms():
-    from trackrl.core.stage import compose, to_dict
+    from trackrl_core.stage import compose, to_dict
 
     c = to_dict(compose("run", ["reward=amp_dense"]))
     assert c["reward"]["method"] == "amp_dense" and c["reward"]["task_terms"] == c["task"]["dense_terms"]
@@ -158,7 +158,7 @@ def test_amp_dense_preset_uses_dense_terms():
 def amp_runner(human_motion_overrides, human_motion_artifact, tmp_path_factory):
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
     from runners.stage3 import agent_config, build_env
-    from trackrl.core.stage import compose, to_dict
+    from trackrl_core.stage import compose, to_dict
 
     c = to_dict(compose("run", human_motion_overrides + ["scale=smoke", "reward=amp", "device=cpu"]))
     env = build_env(c, "cpu")
@@ -208,7 +208,7 @@ def test_the_algorithm_adds_the_style_reward_of_the_final_windows(amp_runner):
 def test_amp_algorithm_without_the_fingertip_window_is_a_config_error(human_motion_overrides, human_motion_artifact, tmp_path):
     from runners.runner import InstrumentedEnv, TrackrlRunner, train_cfg_from
     from runners.stage3 import agent_config, build_env
-    from trackrl.core.stage import compose, to_dict
+    from trackrl_core.stage import compose, to_dict
 
     c = to_dict(compose("run", human_motion_overrides + ["scale=smoke", "reward=task", "device=cpu"]))
     env = build_env(c, "cpu")

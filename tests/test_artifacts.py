@@ -1,4 +1,4 @@
-"""trackrl.core.artifacts: round trip, validation errors, atomic writes under SIGKILL, caching."""
+"""trackrl_core.artifacts: round trip, validation errors, atomic writes under SIGKILL, caching."""
 
 import os
 import signal
@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from trackrl.core import foxglove
-from trackrl.core.artifacts import Artifact, ArtifactWriter
-from trackrl.core.cache import artifact_path, cache_key, cached
-from trackrl.core.errors import ArtifactError
-from trackrl.core.schemas import INT, INT_LIST, STR, obj
+from trackrl_core import foxglove
+from trackrl_core.artifacts import Artifact, ArtifactWriter
+from trackrl_core.cache import artifact_path, cache_key, cached
+from trackrl_core.errors import ArtifactError
+from trackrl_core.schemas import INT, INT_LIST, STR, obj
 
 NUMBERS = obj({"i": INT, "arr": INT_LIST})
 
@@ -97,8 +97,8 @@ def test_exception_inside_writer_leaves_nothing(tmp_path):
 
 WRITER = textwrap.dedent("""
     import sys, numpy as np
-    from trackrl.core.artifacts import ArtifactWriter
-    from trackrl.core.schemas import INT, obj
+    from trackrl_core.artifacts import ArtifactWriter
+    from trackrl_core.schemas import INT, obj
     with ArtifactWriter(sys.argv[1], stage="demo", schema_version=1, config={}) as w:
         w.attach_arrays("big.npz", {"x": np.random.default_rng(0).random((200, 1000))})
         for i in range(10 ** 9):

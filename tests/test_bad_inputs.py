@@ -17,12 +17,12 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from trackrl.core.artifacts import Artifact, ArtifactWriter
-from trackrl.core.cache import cached
-from trackrl.core.config_schema import STAGE1, STAGE2, STAGE3
-from trackrl.core.errors import ArtifactError, ConfigError, DataError, TrackrlError
-from trackrl.core.stage import compose
-from trackrl.core.validation import validate
+from trackrl_core.artifacts import Artifact, ArtifactWriter
+from trackrl_core.cache import cached
+from trackrl_core.config_schema import STAGE1, STAGE2, STAGE3
+from trackrl_core.errors import ArtifactError, ConfigError, DataError, TrackrlError
+from trackrl_core.stage import compose
+from trackrl_core.validation import validate
 
 REPO = Path(__file__).resolve().parents[1]
 PRESETS = [[], ["scale=demo"], ["scale=smoke"], ["scale=gpu"], ["task=cabinet"], ["task=grasp_lift_clutter"],
@@ -175,7 +175,7 @@ def test_non_finite_dexycb_arrays_skip_the_sequence_and_are_counted(raw):
 
 
 def test_stage2_checkpoint_falls_back_to_the_previous_one(tmp_path):
-    from trackrl.predictor.fit import load_checkpoint, previous_checkpoint, save_checkpoint
+    from predictor.fit import load_checkpoint, previous_checkpoint, save_checkpoint
 
     model = torch.nn.Linear(2, 2)
     opt = torch.optim.SGD(model.parameters(), lr=0.1)

@@ -13,7 +13,7 @@ from runners.best_model import keep_best, score
 from runners.play import play
 from runners.train import train
 from tests.test_run import SMALL_RUN
-from trackrl.core.stage import compose
+from trackrl_core.stage import compose
 
 torch.set_num_threads(1)
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from trackrl.core.artifacts import Artifact
+from trackrl_core.artifacts import Artifact
 from runners.report import write_report
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,7 +29,7 @@ pytest.importorskip("hydra_plugins.hydra_submitit_launcher", reason="pip install
 def test_local_launcher_config_composes_onto_submitit():
     from hydra import compose, initialize_config_dir
 
-    from trackrl.core.stage import CONF_DIR
+    from trackrl_core.stage import CONF_DIR
 
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         c = compose("run", ["hydra/launcher=local"], return_hydra_config=True)

@@ -14,9 +14,9 @@ import torch
 
 from envs.env import TrackEnv, make_env
 from envs.observations import critic_obs, observation_sizes
-from trackrl.core.errors import ConfigError
-from trackrl.predictor import predictor_artifact
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.errors import ConfigError
+from predictor import predictor_artifact
+from trackrl_core.stage import compose, to_dict
 
 from test_run import SMALL_PREDICTOR  # tests/ is on sys.path (pytest rootdir mode)
 from test_terms import Forgetful      # a stateful reward term without critic_state

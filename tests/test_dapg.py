@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from runners.dapg import DAPGPPO, bc_weight, demo_actions
-from trackrl.core.errors import ArtifactError, DataError
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.errors import ArtifactError, DataError
+from trackrl_core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 FAST_IK = ["reward.algorithm.demos.ik.iterations=300"]
@@ -110,7 +110,7 @@ def test_joint_update_lowers_the_bc_loss(env_and_runner):
 
 def test_dapg_run_records_the_demos_digest(human_motion_overrides, human_motion_artifact, tmp_path):
     from runners.train import train
-    from trackrl.core.artifacts import Artifact
+    from trackrl_core.artifacts import Artifact
 
     res = train(compose("run", human_motion_overrides + ["scale=smoke", "reward=dapg_dense"] + FAST_IK),
                 run_dir=tmp_path)

@@ -12,8 +12,8 @@ import pytest
 import yaml
 
 from data_pipeline import build_human_motion
-from trackrl.core.errors import DataError
-from trackrl.core.stage import compose
+from trackrl_core.errors import DataError
+from trackrl_core.stage import compose
 
 REPO = Path(__file__).resolve().parents[1]
 

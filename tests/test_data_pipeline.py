@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from data_pipeline import build_human_motion, frames, schema, stage_key
-from trackrl.core.stage import CONF_DIR, compose
+from trackrl_core.stage import CONF_DIR, compose
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -237,7 +237,7 @@ def test_camera_by_serial_matches_master(human_motion_artifact, tmp_path):
     ("source.root=null", r"source.root: set it to the DexYCB release folder"),
 ])
 def test_bad_config_values(human_motion_artifact, tmp_path, override, message):
-    from trackrl.core.errors import ConfigError
+    from trackrl_core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=message):
         build_human_motion(compose("data_pipeline", _dexycb_overrides(

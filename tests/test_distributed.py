@@ -22,9 +22,9 @@ import torch
 
 from runners import distributed
 from runners.distributed import RankInfo, rank_seed, writer_first
-from trackrl.core.devices import resolve_device
-from trackrl.core.errors import ConfigError, TrackrlError
-from trackrl.core.stage import compose
+from trackrl_core.devices import resolve_device
+from trackrl_core.errors import ConfigError, TrackrlError
+from trackrl_core.stage import compose
 
 torch.set_num_threads(1)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from trackrl.predictor import predictor_artifact
-from trackrl.core.stage import compose
+from predictor import predictor_artifact
+from trackrl_core.stage import compose
 
 from test_run import SMALL_PREDICTOR  # tests/ is on sys.path (pytest rootdir mode)
 

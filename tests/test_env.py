@@ -10,7 +10,7 @@ from envs.observations import observation_sizes
 from envs.robots import known_robots, load_robot
 from envs.robots.registry import robot_config
 from envs.tasks.registry import known_tasks
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 torch.set_num_threads(1)
 N = 4

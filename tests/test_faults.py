@@ -1,9 +1,9 @@
 """Faults of a run, not of a value (benchmarks/bad_inputs.py runs them as commands too): two jobs in one
-run folder (trackrl/core/run_lock.py), Ctrl-C (trackrl/core/preempt.py), a full disk and killed writers
-(trackrl/core/atomic.py), a refused launch undone (runners/launch.py), a quoted non-ASCII hydra.run.dir.
+run folder (trackrl_core/run_lock.py), Ctrl-C (trackrl_core/preempt.py), a full disk and killed writers
+(trackrl_core/atomic.py), a refused launch undone (runners/launch.py), a quoted non-ASCII hydra.run.dir.
 
 The other job holding a folder is a real second process (a lock of this process is re-entrant); a full
-disk is injected where the temporary files are opened (``trackrl.core.atomic._open``)."""
+disk is injected where the temporary files are opened (``trackrl_core.atomic._open``)."""
 
 from __future__ import annotations
 
@@ -20,14 +20,14 @@ from omegaconf import OmegaConf
 
 from runners import launch
 from runners.relaunch import restore_run_overrides
-from trackrl.core import atomic, run_lock
-from trackrl.core.artifacts import ArtifactWriter
-from trackrl.core.cache import cached
-from trackrl.core.errors import TrackrlError
-from trackrl.core.stage import compose
+from trackrl_core import atomic, run_lock
+from trackrl_core.artifacts import ArtifactWriter
+from trackrl_core.cache import cached
+from trackrl_core.errors import TrackrlError
+from trackrl_core.stage import compose
 
 REPO = Path(__file__).resolve().parents[1]
-HOLD = ("import sys; from trackrl.core import run_lock; run_lock.acquire(sys.argv[1], log=lambda s: None); "
+HOLD = ("import sys; from trackrl_core import run_lock; run_lock.acquire(sys.argv[1], log=lambda s: None); "
         "print('held', flush=True); sys.stdin.read()")
 
 
@@ -148,7 +148,7 @@ def _hidden(folder: Path) -> list[str]:
 
 @pytest.mark.parametrize("room", [0, 2000], ids=["at-once", "mid-file"])
 def test_full_disk_is_one_line_naming_path_and_free_space_and_leaves_no_temp_file(tmp_path, monkeypatch, room):
-    from trackrl.predictor.fit import save_checkpoint
+    from predictor.fit import save_checkpoint
 
     monkeypatch.setattr(atomic, "_open", lambda p, m: _FullDisk(p, m, room))
     with pytest.raises(TrackrlError, match=rf"disk full writing {tmp_path / 'a.mcap'} .*: [0-9.]+ \w+ free there"):
@@ -211,8 +211,8 @@ RUN = ["scale=smoke", "reward=task", "agent.max_iterations=5", "eval.steps=2", "
 def test_ctrl_c_checkpoints_at_the_next_iteration_and_a_second_one_stops_at_once(monkeypatch, tmp_path, capfd):
     from runners.runner import InstrumentedEnv
     from runners.train import train
-    from trackrl.core import preempt
-    from trackrl.core.stage import to_dict, user_errors
+    from trackrl_core import preempt
+    from trackrl_core.stage import to_dict, user_errors
 
     steps = to_dict(compose("run", RUN))["agent"]["num_steps_per_env"]
     real, calls = InstrumentedEnv.step, {"n": 0}
@@ -242,7 +242,7 @@ def test_ctrl_c_checkpoints_at_the_next_iteration_and_a_second_one_stops_at_once
 
 
 def test_a_read_only_cache_serves_its_hits_and_a_miss_is_one_line(tmp_path, monkeypatch, capsys):
-    from trackrl.core.validation import validate
+    from trackrl_core.validation import validate
 
     def make(path):
         with ArtifactWriter(path, stage="human_motion", schema_version=1, config={}) as w:

@@ -15,9 +15,9 @@ import torch
 
 from envs import grasp_check, physics
 from envs.env import make_env
-from trackrl.core.errors import ConfigError
-from trackrl.core.objects import OBJECT_MASS
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.errors import ConfigError
+from trackrl_core.objects import OBJECT_MASS
+from trackrl_core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 pytestmark = pytest.mark.filterwarnings("ignore:Attaching a spec with an empty prefix")

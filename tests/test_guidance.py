@@ -1,4 +1,4 @@
-"""Π_h's guidance evaluation (trackrl/predictor/guidance.py): scores on hand-made trajectories, the
+"""Π_h's guidance evaluation (predictor/guidance.py): scores on hand-made trajectories, the
 robot-like perturbations, the baselines, and a run on a trained tiny predictor."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from trackrl.predictor.guidance import extrapolate, format_guidance, guidance_eval, perturb, score
+from predictor.guidance import extrapolate, format_guidance, guidance_eval, perturb, score
 
 torch.set_num_threads(1)
 J, T_G, LIFT = 16, 10, 5
@@ -73,10 +73,10 @@ def test_baselines_extrapolate_from_the_perturbed_history():
 
 
 def test_guidance_of_a_trained_tiny_predictor(human_motion_overrides, human_motion_artifact):
-    from trackrl.predictor import load_predictor, predictor_artifact
-    from trackrl.predictor.data import clouds_at, load_motion
-    from trackrl.predictor.guidance import grasp_frames
-    from trackrl.core.stage import compose, to_dict
+    from predictor import load_predictor, predictor_artifact
+    from predictor.data import clouds_at, load_motion
+    from predictor.guidance import grasp_frames
+    from trackrl_core.stage import compose, to_dict
 
     from test_run import SMALL_PREDICTOR
 

@@ -3,12 +3,13 @@ reads an earlier stage only through that stage's contract, nothing imports an en
 import circle exists. Read from the sources with ``ast`` (every import, also those inside functions).
 
 A module's floor is its folder's (docs/architecture.md), bottom to top:
-  0 foundations      trackrl/core/                      errors, artifacts, cache, config, devices, ...
-  1 stage 1          data_pipeline/                     human motion -> human_motion.mcap
-  2 stage 2          trackrl/predictor/                 Π_h -> predictor.mcap
-  3 stage 3, env     envs/                              the batched mujoco-warp env
-  4 stage 3, learn   runners/                           PPO, baselines, retargeting, run.mcap, reports
-  5 commands         trackrl/*.py                       run, play, report, retarget, mcap_check
+  0 foundations      trackrl_core/      errors, artifacts, cache, config, devices, ...
+  1 stage 1          data_pipeline/     human motion -> human_motion.mcap
+  2 stage 2          predictor/         Π_h -> predictor.mcap
+  3 stage 3, env     envs/              the batched mujoco-warp env
+  4 stage 3, learn   runners/           PPO, baselines, retargeting, run.mcap, reports
+  5 commands         trackrl/           run, play, report, retarget, mcap_check
+Each floor is a top-level folder, so the folders alone show the floors.
 The entry points are the console scripts' modules (pyproject.toml) and the commands' floor.
 """
 
@@ -21,13 +22,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("trackrl", "data_pipeline", "envs", "runners")
+PACKAGES = ("trackrl", "trackrl_core", "data_pipeline", "predictor", "envs", "runners")
 # (floor, stage) of a module by the longest folder that holds it; stage None: not a stage (foundations, commands)
-FLOORS = {"trackrl/core": (0, None), "data_pipeline": (1, 1), "trackrl/predictor": (2, 2), "envs": (3, 3),
+FLOORS = {"trackrl_core": (0, None), "data_pipeline": (1, 1), "predictor": (2, 2), "envs": (3, 3),
           "runners": (4, 3), "trackrl": (5, None)}
 TOP = max(floor for floor, _ in FLOORS.values())
 # what a later stage may import of an earlier one: the package's public API and its artifact schema
-CONTRACTS = {1: {"data_pipeline", "data_pipeline.schema"}, 2: {"trackrl.predictor", "trackrl.predictor.artifact"}}
+CONTRACTS = {1: {"data_pipeline", "data_pipeline.schema"}, 2: {"predictor", "predictor.artifact"}}
 SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 
 
@@ -77,7 +78,7 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_every_module_has_a_floor(graph):
-    assert {"trackrl.core.errors", "data_pipeline.build", "trackrl.predictor.fit", "envs.env", "runners.train"} <= set(graph)
+    assert {"trackrl_core.errors", "data_pipeline.build", "predictor.fit", "envs.env", "runners.train"} <= set(graph)
     assert {place(m)[0] for m in graph} == {0, 1, 2, 3, 4, 5}
     assert {m for m in graph if place(m)[0] == TOP} >= {"trackrl.run", "trackrl.play", "trackrl.report",
                                                         "trackrl.retarget", "trackrl.mcap_check"}
@@ -133,11 +134,11 @@ def test_the_checks_see_a_violation(tmp_path):
     runs up four floors."""
     mod = tmp_path / "errors.py"
     mod.write_text("from .stage import to_dict\n\n\ndef f():\n    import runners.train\n")
-    found = imports("trackrl.core.errors", mod, {"trackrl.core.errors", "trackrl.core.stage", "runners.train"})
-    assert found == {"trackrl.core.stage", "runners.train"}
-    assert place("runners.train")[0] - place("trackrl.core.errors")[0] == 4
-    assert place("trackrl.predictor.fit") == (2, 2) and place("trackrl.run") == (5, None)
-    assert place("trackrl.core.stage") == (0, None) and place("trackrl") == (5, None)
+    found = imports("trackrl_core.errors", mod, {"trackrl_core.errors", "trackrl_core.stage", "runners.train"})
+    assert found == {"trackrl_core.stage", "runners.train"}
+    assert place("runners.train")[0] - place("trackrl_core.errors")[0] == 4
+    assert place("predictor.fit") == (2, 2) and place("trackrl.run") == (5, None)
+    assert place("trackrl_core.stage") == (0, None) and place("trackrl") == (5, None)
 
 
 def test_console_scripts_name_the_entry_points(graph):

@@ -16,10 +16,10 @@ import pytest
 from runners.play import play
 from runners.train import train
 from tests.test_run import SMALL_PREDICTOR, SMALL_RUN
-from trackrl.core.artifacts import Artifact
-from trackrl.core.errors import ArtifactError, ConfigError
+from trackrl_core.artifacts import Artifact
+from trackrl_core.errors import ArtifactError, ConfigError
 from trackrl.mcap_check import check_mcap
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.stage import compose, to_dict
 
 SMALL_VIDEO = ["render.width=64", "render.height=48", "render.tensorboard_width=32"]
 
@@ -175,8 +175,8 @@ def test_every_mcap_the_project_writes_passes_the_structural_check(run, human_mo
 
 
 def test_the_check_finds_what_is_wrong(tmp_path):
-    from trackrl.core.artifacts import ArtifactWriter
-    from trackrl.core.schemas import INT, obj
+    from trackrl_core.artifacts import ArtifactWriter
+    from trackrl_core.schemas import INT, obj
 
     with ArtifactWriter(tmp_path / "bad.mcap", stage="run", schema_version=1, config={}) as w:
         w.write("/train/iteration", {"iteration": "zero"}, schema=obj({"iteration": INT}), log_time_ns=5)

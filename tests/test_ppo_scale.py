@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from runners.models import PointNetMLPModel
 from runners.ppo import ACTION_SOFT_BOUND, CappedLrPPO
 from runners.train import train
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 N, T, O, P, DP, DC, A = 32, 8, 1, 100, 12, 5, 4

@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from trackrl.core.errors import ConfigError
-from trackrl.predictor import IncrementalPredictor, build_model
+from trackrl_core.errors import ConfigError
+from predictor import IncrementalPredictor, build_model
 
 N, W, O, P = 6, 40, 3, 12
 

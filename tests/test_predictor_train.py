@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from trackrl.core.artifacts import ArtifactWriter
-from trackrl.core.devices import resolve_device
-from trackrl.core.errors import ArtifactError, ConfigError, DataError
-from trackrl.predictor import IncrementalPredictor, load_predictor, predictor_artifact
-from trackrl.predictor import fit as train_mod
-from trackrl.predictor.artifact import metrics
-from trackrl.predictor.data import load_motion
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.artifacts import ArtifactWriter
+from trackrl_core.devices import resolve_device
+from trackrl_core.errors import ArtifactError, ConfigError, DataError
+from predictor import IncrementalPredictor, load_predictor, predictor_artifact
+from predictor import fit as train_mod
+from predictor.artifact import metrics
+from predictor.data import load_motion
+from trackrl_core.stage import compose, to_dict
 
 # a very small model and short windows: a few hundred steps take seconds on one core
 SMALL = ["predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32",
@@ -107,7 +107,7 @@ def test_best_validation_weights_and_patience(motion, cfg_overrides, tmp_path, m
 
 
 def test_linear_baseline_is_exact_on_a_linear_recurrence():
-    from trackrl.predictor.evaluate import fit_linear_ar, linear_ar_predict
+    from predictor.evaluate import fit_linear_ar, linear_ar_predict
     # x_{t+1} = x_t + 1.6 (x_t - x_{t-1}) - 0.64 (x_{t-1} - x_{t-2}): a second-order recurrence (damped
     # motion plus a drift) that the 7-weight model represents exactly; constant velocity does not
     gen = torch.Generator().manual_seed(0)
@@ -166,7 +166,7 @@ def test_stage_job_artifact_cache_and_decoder(cfg_overrides, human_motion_artifa
     data = load_motion(human_motion_artifact)
     s = int(data.sequences(0)[0])
     a, b = int(data.seq_start[s]), int(data.seq_start[s + 1])
-    from trackrl.predictor.data import clouds_at
+    from predictor.data import clouds_at
     clouds = clouds_at(data, torch.arange(a, b)[None], data.seq_rows[s:s + 1])
     kp, mask = data.fingertips[a:b][None], (data.seq_rows[s:s + 1] >= 0)[:, None].expand(1, b - a, -1)
     ref = model(kp, clouds, mask, data.seq_goal[s:s + 1])
@@ -224,7 +224,7 @@ def test_bad_inputs(human_motion_artifact, cfg_overrides, tmp_path):
 
 
 def test_augmentation_is_rigid_and_adds_distractors(motion):
-    from trackrl.predictor.data import augment, gather, tile_windows
+    from predictor.data import augment, gather, tile_windows
 
     win = tile_windows(motion, motion.sequences(0), 12, 7)[:6]
     b = gather(motion, win, 12, 7)

@@ -1,4 +1,4 @@
-"""Preemption-safe runs (trackrl/core/preempt.py, runners/resume.py), in process on CPU.
+"""Preemption-safe runs (trackrl_core/preempt.py, runners/resume.py), in process on CPU.
 
 A stop signal mid-training ends a PPO run after its current iteration with a checkpoint and exit
 status 128 + signal; launched again with the same config in the same folder (resume: auto, the
@@ -17,11 +17,11 @@ import torch
 
 from runners.runner import InstrumentedEnv
 from runners.train import train
-from trackrl.core import preempt
-from trackrl.core.errors import ConfigError
-from trackrl.predictor import fit as predictor_fit
-from trackrl.predictor.data import load_motion
-from trackrl.core.stage import compose, to_dict
+from trackrl_core import preempt
+from trackrl_core.errors import ConfigError
+from predictor import fit as predictor_fit
+from predictor.data import load_motion
+from trackrl_core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 RUN = ["scale=smoke", "reward=task", "agent.max_iterations=5", "eval.steps=2", "device=cpu"]

@@ -10,7 +10,7 @@ import torch
 
 from envs import grasp_check as gc
 from envs.env import make_env
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 torch.set_num_threads(1)
 OBJ = "005_tomato_soup_can"

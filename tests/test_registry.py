@@ -9,7 +9,7 @@ import pytest
 from envs.robots.registry import known_robots
 from envs.terms import resolve
 from envs.tasks.registry import known_tasks
-from trackrl.core.stage import CONF_DIR, compose, to_dict
+from trackrl_core.stage import CONF_DIR, compose, to_dict
 
 
 def _yamls(group: str) -> set[str]:

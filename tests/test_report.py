@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from runners.run_artifact import ITERATION_SCHEMA, write_run_artifact
-from trackrl.core.artifacts import ArtifactWriter
-from trackrl.core.errors import DataError
+from trackrl_core.artifacts import ArtifactWriter
+from trackrl_core.errors import DataError
 from runners.report import curves, load_run, method_of, write_report
 from runners.saved_config import OLD_TRACKING_TERM
 from trackrl.report import main
@@ -51,7 +51,7 @@ def test_method_inference():
 
 
 def test_every_reward_preset_names_its_method():
-    from trackrl.core.stage import CONF_DIR, compose, to_dict
+    from trackrl_core.stage import CONF_DIR, compose, to_dict
 
     presets = sorted(p.stem for p in (CONF_DIR / "reward").glob("*.yaml"))
     for preset in presets:

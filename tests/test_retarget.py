@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trackrl.core.errors import DataError
+from trackrl_core.errors import DataError
 from runners.retarget import DEMOS, JointMap, joint_limits, retarget_motion, retargeted_artifact, summary
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.stage import compose, to_dict
 
 IK_FAST = ["ik.iterations=400"]
 BOUND_MM = 25.0

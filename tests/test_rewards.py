@@ -7,7 +7,7 @@ import torch
 
 from envs import rewards
 from envs.tasks import cabinet
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 torch.set_num_threads(1)
 

@@ -16,8 +16,8 @@ from envs.robots.kinematics import KeypointKinematics, mujoco_site_positions
 from envs.robots.registry import robot_config
 from envs.robots.spec import HUMAN_ORDER
 from tests.test_robot_module import ROBOT as TEST_ROBOT
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 # MuJoCo warns at compile that an empty attach prefix may not save to XML; our names are unique.
@@ -200,7 +200,7 @@ def test_actuator_count_must_match_action_spec(robots):
 
 def test_hydra_overrides_reach_the_robot(tmp_path):
     """`robot=svh robot.coupled=false` and `robot=custom robot.mjcf=...` through Hydra's composition."""
-    from trackrl.core.stage import CONF_DIR
+    from trackrl_core.stage import CONF_DIR
 
     if not (CONF_DIR / "env.yaml").is_file():
         pytest.skip("conf/env.yaml (the env stage config) is not there to compose")

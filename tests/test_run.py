@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from runners.train import train
-from trackrl.core.artifacts import Artifact
-from trackrl.core.errors import ConfigError, TrackrlError
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.artifacts import Artifact
+from trackrl_core.errors import ConfigError, TrackrlError
+from trackrl_core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 SMALL_PREDICTOR = ["predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32",

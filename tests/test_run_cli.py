@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from trackrl.core.artifacts import Artifact
+from trackrl_core.artifacts import Artifact
 
 TINY = ["num_envs=4", "episode_length=20", "agent.num_steps_per_env=4", "agent.minibatch_size=16",
         "agent.max_iterations=1", "agent.actor.hidden_dims=[32,32]", "agent.critic.hidden_dims=[32,32]",

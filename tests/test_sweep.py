@@ -17,7 +17,7 @@ from hydra import compose as hydra_compose
 from hydra import initialize_config_dir
 
 from runners.report import write_report
-from trackrl.core.stage import CONF_DIR
+from trackrl_core.stage import CONF_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = {"paper_tasks": ({"task": 4, "reward": 3, "seed": 3}, "allegro"),

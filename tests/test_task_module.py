@@ -13,11 +13,11 @@ from envs.observations import policy_layout
 from runners.export import onnx_metadata
 from runners.train import train
 from tests.test_run import SMALL_RUN
-from trackrl.core.artifacts import Artifact
-from trackrl.core.config_schema import STAGE3
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import compose
-from trackrl.core.validation import validate
+from trackrl_core.artifacts import Artifact
+from trackrl_core.config_schema import STAGE3
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import compose
+from trackrl_core.validation import validate
 
 torch.set_num_threads(1)
 TESTS = Path(__file__).resolve().parent

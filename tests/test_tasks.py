@@ -7,7 +7,7 @@ import warp as wp
 
 from envs.env import make_env
 from envs.tasks.registry import known_tasks
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 torch.set_num_threads(1)
 N = 2
@@ -128,7 +128,7 @@ def test_bad_input_is_one_clear_config_error(override, match):
 
 def test_object_without_mesh(monkeypatch):
     from envs.tasks import scene
-    from trackrl.core.errors import DataError
+    from trackrl_core.errors import DataError
 
     def no_mesh(name, models_dir=None):
         raise DataError(f"no mesh for object '{name}'")

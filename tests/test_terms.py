@@ -12,7 +12,7 @@ from envs.observations import bind_task_terms
 from envs.rewards import RewardManager
 from envs.terminations import Terminations
 from envs.terms import REWARD, TERMINATION, Term, load_term
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 torch.set_num_threads(1)
 N = 2

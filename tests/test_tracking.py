@@ -12,9 +12,9 @@ import torch
 from envs.commands import CommandManager, PredictedKeypoints
 from envs.rewards import track, tracking_error
 from runners.stage3 import pi_h_command
-from trackrl.core.errors import ArtifactError, ConfigError, TrackrlError
-from trackrl.predictor import IncrementalPredictor
-from trackrl.predictor.model import build_model
+from trackrl_core.errors import ArtifactError, ConfigError, TrackrlError
+from predictor import IncrementalPredictor
+from predictor.model import build_model
 
 torch.set_num_threads(1)
 N, O, P = 3, 2, 8

@@ -8,10 +8,10 @@ import torch
 
 from envs.commands import PredictedKeypoints
 from runners.stage3 import build_env, pi_h_of, predictor_of
-from trackrl.core.artifacts import Artifact, ArtifactWriter
-from trackrl.core.errors import ArtifactError
-from trackrl.predictor import SCHEMA_VERSION, STAGE, IncrementalPredictor, load_predictor, predictor_artifact
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.artifacts import Artifact, ArtifactWriter
+from trackrl_core.errors import ArtifactError
+from predictor import SCHEMA_VERSION, STAGE, IncrementalPredictor, load_predictor, predictor_artifact
+from trackrl_core.stage import compose, to_dict
 
 from test_run import SMALL_PREDICTOR, SMALL_RUN  # tests/ is on sys.path (pytest rootdir mode)
 

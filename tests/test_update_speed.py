@@ -16,8 +16,8 @@ from runners.runner import TrackrlRunner, train_cfg_from
 from runners.speed import apply_speed
 from runners.stage3 import build_stage3
 from runners.train import train
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import compose, to_dict
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import compose, to_dict
 
 torch.set_num_threads(1)
 T = 4

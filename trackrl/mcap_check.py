@@ -3,7 +3,7 @@
     python -m trackrl.mcap_check FILE.mcap [FILE.mcap ...]      # one line per file; exit 1 on a problem
     check_mcap(path) -> dict                                   # raises ArtifactError listing problems
 
-What it checks, beyond :class:`trackrl.core.artifacts.Artifact`'s framing and metadata:
+What it checks, beyond :class:`trackrl_core.artifacts.Artifact`'s framing and metadata:
 
 * the file reads end to end with CRCs validated;
 * every channel has a schema: JSON channels a JSON Schema that names its fields, and every message
@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from trackrl.core.artifacts import Artifact
-from trackrl.core.errors import ArtifactError
+from trackrl_core.artifacts import Artifact
+from trackrl_core.errors import ArtifactError
 
 EARLIEST_NS = 1_577_836_800 * 10**9          # 2020-01-01: log times before it are not wall-clock
 FUTURE_SLACK_NS = 7 * 24 * 3600 * 10**9      # a replay may run ahead of the clock, not by a week

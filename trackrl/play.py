@@ -10,7 +10,7 @@ Open ``play.mcap`` in Foxglove with the layout ``docs/foxglove_layout.json``. Co
 
 from __future__ import annotations
 
-from trackrl.core.stage import CONF_DIR, headless_gl, user_errors
+from trackrl_core.stage import CONF_DIR, headless_gl, user_errors
 
 headless_gl()  # before mujoco is imported: play.mp4 renders offscreen
 
@@ -37,13 +37,13 @@ def main() -> None:
     """The command-line checks before Hydra composes (an internal config group, e.g. ``robot=_x``)."""
     import sys
 
-    from trackrl.core.stage import check_internal_choices
+    from trackrl_core.stage import check_internal_choices
 
     with user_errors():
         check_internal_choices(sys.argv[1:])
-    from trackrl.core.preempt import exit_quietly
+    from trackrl_core.preempt import exit_quietly
 
-    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.core.preempt)
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)
         hydra_main()
 
 

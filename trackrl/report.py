@@ -11,8 +11,8 @@ import argparse
 import sys
 
 from runners.report import write_report
-from trackrl.core.errors import TrackrlError
-from trackrl.core.preempt import interruptible
+from trackrl_core.errors import TrackrlError
+from trackrl_core.preempt import interruptible
 
 
 def main(argv: list[str] | None = None) -> int:

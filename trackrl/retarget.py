@@ -12,13 +12,13 @@ from __future__ import annotations
 import hydra
 
 from runners.retarget import retargeted_artifact, summary
-from trackrl.core.stage import CONF_DIR, setup_torch, user_errors
+from trackrl_core.stage import CONF_DIR, setup_torch, user_errors
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="retarget", version_base="1.3")
 def hydra_main(cfg) -> None:
-    from trackrl.core.config_schema import RETARGET_COMMAND
-    from trackrl.core.validation import validate
+    from trackrl_core.config_schema import RETARGET_COMMAND
+    from trackrl_core.validation import validate
 
     with user_errors():
         validate(cfg, RETARGET_COMMAND)   # every value typed and in range before stage 1 or the IK runs
@@ -33,13 +33,13 @@ def main() -> None:
     """The command-line checks before Hydra composes (an internal config group, e.g. ``robot=_x``)."""
     import sys
 
-    from trackrl.core.stage import check_internal_choices
+    from trackrl_core.stage import check_internal_choices
 
     with user_errors():
         check_internal_choices(sys.argv[1:])
-    from trackrl.core.preempt import exit_quietly
+    from trackrl_core.preempt import exit_quietly
 
-    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.core.preempt)
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)
         hydra_main()
 
 

@@ -10,13 +10,13 @@
 
 Each run folder holds rsl-rl's TensorBoard logs, checkpoints ``model_<it>.pt``, ``policy.onnx`` and
 ``run.mcap`` (schema: :mod:`runners.run_artifact`). The work is :func:`runners.train.train`. A stop
-signal (preemption, a time limit: :mod:`trackrl.core.preempt`) ends it after the current iteration with a
+signal (preemption, a time limit: :mod:`trackrl_core.preempt`) ends it after the current iteration with a
 checkpoint, and launched again in its folder it continues (``resume: auto``, :mod:`runners.resume`).
 """
 
 from __future__ import annotations
 
-from trackrl.core.stage import CONF_DIR, headless_gl, user_errors
+from trackrl_core.stage import CONF_DIR, headless_gl, user_errors
 
 headless_gl()  # before mujoco is imported: video=true renders offscreen
 
@@ -24,7 +24,7 @@ import hydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
 import runners.distributed  # noqa: F401,E402  (registers the ${launch_time:} resolver of hydra.run.dir)
-from trackrl.core import preempt  # noqa: E402
+from trackrl_core import preempt  # noqa: E402
 
 
 def main() -> None:
@@ -45,7 +45,7 @@ def hydra_main(cfg: DictConfig) -> None:
 
     from runners.train import train
 
-    with preempt.stop_on_signals(), user_errors():   # a stop signal: checkpoint, exit (trackrl.core.preempt)
+    with preempt.stop_on_signals(), user_errors():   # a stop signal: checkpoint, exit (trackrl_core.preempt)
         result = train(cfg, run_dir=HydraConfig.get().runtime.output_dir)
         if result.artifact is None:  # a torchrun rank != 0: rank 0 wrote the files
             return

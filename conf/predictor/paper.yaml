@@ -9,7 +9,7 @@ model:
   pointnet: [64, 128, 256]   # per-point MLP widths before max-pool (code: 512, 512, 512)
   max_objects: 5
   num_points: 100
-  vocab: 22              # goal labels 0..21 (trackrl.core.objects.NUM_LABELS)
+  vocab: 22              # goal labels 0..21 (trackrl_core.objects.NUM_LABELS)
   position: relative     # learned per-head bias on step distance | timestep (code: learned step embedding)
   max_timestep: 256
   output: delta          # next = input + Δ | absolute (code)
@@ -41,7 +41,7 @@ eval:
   stride: 2              # rollout start every this many steps of each validation sequence
   batch_size: 256        # windows per evaluation forward
   viz_sequences: 3       # validation sequences drawn on /predictor/rollouts
-  guidance:              # trackrl/predictor/guidance.py: robot-like histories, closed loop to the grasp
+  guidance:              # predictor/guidance.py: robot-like histories, closed loop to the grasp
     horizons: [10, 20, 40]   # closed-loop steps before the human's grasp frame
     offsets_mm: [20, 50]     # constant fingertip offsets of the history
     lags: [0.5]              # the hand at this fraction of the human's speed

@@ -14,7 +14,7 @@ import mujoco
 from envs.robots import parts, xarm7
 from envs.robots.parts import FingerJoint as J
 
-KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS   # the rules of its yaml's keys (trackrl_core/config_schema.py)
 
 PALM_HALF = (0.0204, 0.0565, 0.0475)
 PALM_Z = 0.0575            # palm centre above the flange face (wrist adapter 1 cm)

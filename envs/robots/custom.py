@@ -14,10 +14,10 @@ from pathlib import Path
 import mujoco
 
 from envs.robots.spec import ROBOT_KEYS, RobotSpec, parse_keypoints
-from trackrl.core.config_schema import OPT, F, M, S, Ss
-from trackrl.core.errors import ConfigError
+from trackrl_core.config_schema import OPT, F, M, S, Ss
+from trackrl_core.errors import ConfigError
 
-# the rules of its yaml's keys (trackrl/core/config_schema.py); mjcf is ??? in the yaml until given
+# the rules of its yaml's keys (trackrl_core/config_schema.py); mjcf is ??? in the yaml until given
 KEYS = ROBOT_KEYS + (S("mjcf", file=True), Ss("arm_joints"), M("home_qpos"), F("home_qpos.*", **OPT))
 
 

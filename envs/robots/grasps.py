@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from omegaconf import OmegaConf
 
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import CONF_DIR, to_dict
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import CONF_DIR, to_dict
 
 GRASP_DIR = CONF_DIR / "grasp_check"
 

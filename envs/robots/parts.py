@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from envs import physics
-from trackrl.core.config_schema import F
+from trackrl_core.config_schema import F
 
 JOINT = mujoco.mjtJoint.mjJNT_HINGE
 CAPSULE = mujoco.mjtGeom.mjGEOM_CAPSULE

@@ -1,7 +1,7 @@
 """Robot registry: a robot yaml's ``module`` names the module whose ``make_robot(cfg)`` builds it.
 
 That module also declares the rules of the yaml's keys (``KEYS``: :mod:`envs.robots.spec`), which
-:func:`trackrl.core.validation.validate` checks when a stage's config is composed, and
+:func:`trackrl_core.validation.validate` checks when a stage's config is composed, and
 :func:`load_robot` again before it builds the robot. The built-in robots are the modules in
 ``envs/robots`` that define ``make_robot`` and ``KEYS``, each with its config ``conf/robot/<name>.yaml``
 (``tests/test_registry.py``, ``tests/test_robots_spec.py`` sweep :func:`known_robots`); a robot
@@ -17,9 +17,9 @@ import pkgutil
 from pathlib import Path
 
 from envs.robots.spec import RobotSpec
-from trackrl.core.errors import ConfigError
-from trackrl.core.stage import to_dict
-from trackrl.core.validation import validate
+from trackrl_core.errors import ConfigError
+from trackrl_core.stage import to_dict
+from trackrl_core.validation import validate
 
 _PKG = Path(__file__).resolve().parent
 
@@ -66,7 +66,7 @@ def robot_config(name: str, overrides=()) -> dict:
     the same values Hydra's ``robot=<name> robot.x=...`` gives; for tests and scripts."""
     from omegaconf import OmegaConf
 
-    from trackrl.core.stage import CONF_DIR
+    from trackrl_core.stage import CONF_DIR
 
     path = CONF_DIR / "robot" / f"{name}.yaml"
     if not path.exists():

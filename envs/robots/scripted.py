@@ -124,7 +124,7 @@ def run_grasp(robot: RobotSpec, nworld: int = 1, device: str = "cpu", box_xy=(0.
     (one sample per 20 Hz control step)."""
     grasp = grasp or robot.box_grasp
     if grasp is None:
-        from trackrl.core.errors import ConfigError
+        from trackrl_core.errors import ConfigError
         raise ConfigError(f"robot {robot.name!r} has no scripted box grasp (its module passes none)")
     record_every = int(round(physics.CONTROL_DT / timestep))
     model = grasp_scene(robot, box_xy, timestep).compile()

@@ -1,7 +1,7 @@
 """RobotSpec: what a task needs to know about an arm+hand embodiment, and how to put it in a scene.
 
 A robot module defines ``make_robot(cfg) -> RobotSpec`` and ``KEYS``, the rules of its yaml's keys
-(:mod:`trackrl.core.config_schema`; those every robot shares: :data:`ROBOT_KEYS`, those of an xArm7 +
+(:mod:`trackrl_core.config_schema`; those every robot shares: :data:`ROBOT_KEYS`, those of an xArm7 +
 hand: :data:`envs.robots.xarm7.ARM_HAND_KEYS`); its yaml (``conf/robot/<name>.yaml`` for the built-in
 ``envs/robots/<name>.py``) names the module (``module``) and carries the keypoint map, gains and home
 pose. ``load_robot(cfg)`` in :mod:`envs.robots.registry` imports ``cfg["module"]``, checks the keys
@@ -37,12 +37,12 @@ import numpy as np
 import torch
 
 from envs import physics
-from trackrl.core.config_schema import L, Pos, S
-from trackrl.core.errors import ConfigError
+from trackrl_core.config_schema import L, Pos, S
+from trackrl_core.errors import ConfigError
 
 HUMAN_ORDER = ("thumb", "index", "middle", "ring", "little")
 # The keys every robot's yaml holds, relative to ``robot`` (``module`` is the schema table's):
-# checked when the config is composed (trackrl.core.validation) and when load_robot builds the robot.
+# checked when the config is composed (trackrl_core.validation) and when load_robot builds the robot.
 # max_lr is read by conf/agent/ppo.yaml (the PPO learning-rate clamp); the keypoint entries by
 # parse_keypoints and RobotSpec.validate.
 ROBOT_KEYS = (S("name"), Pos("arm_speed"), Pos("max_lr"), S("palm_body"), L("keypoints", length=len(HUMAN_ORDER)))

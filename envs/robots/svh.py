@@ -19,9 +19,9 @@ import mujoco
 from envs import physics
 from envs.robots import parts, xarm7
 from envs.robots.parts import FingerJoint as J
-from trackrl.core.config_schema import B
+from trackrl_core.config_schema import B
 
-KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS + (B("coupled"),)   # its yaml's keys (trackrl/core/config_schema.py)
+KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS + (B("coupled"),)   # its yaml's keys (trackrl_core/config_schema.py)
 
 LEADERS = ["Thumb_Flexion", "Thumb_Opposition", "Index_Finger_Distal", "Index_Finger_Proximal",
            "Middle_Finger_Proximal", "Middle_Finger_Distal", "Ring_Finger", "Pinky", "Finger_Spread"]

@@ -14,8 +14,8 @@ import mujoco
 
 from envs.robots import parts
 from envs.robots.spec import ROBOT_KEYS, RobotSpec, parse_keypoints
-from trackrl.core.config_schema import OPT, F, Fs, M
-from trackrl.core.errors import ConfigError
+from trackrl_core.config_schema import OPT, F, Fs, M
+from trackrl_core.errors import ConfigError
 
 TWO_PI = 2 * math.pi
 RX_NEG = parts.axis_angle_quat((1, 0, 0), -math.pi / 2)

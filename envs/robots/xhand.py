@@ -14,7 +14,7 @@ import mujoco
 from envs.robots import parts, xarm7
 from envs.robots.parts import FingerJoint as J
 
-KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS   # the rules of its yaml's keys (trackrl_core/config_schema.py)
 
 FLEX = (0, -1, 0)
 FINGER_BASE = {"index": (0.0265, 0.0899), "mid": (0.004, 0.1082), "ring": (-0.016, 0.1052),

@@ -1,7 +1,7 @@
 """What a task is to :class:`envs.env.TrackEnv`, and the shared logic of the table-object tasks.
 
 A task is one module defining ``make_task(cfg)`` -> :class:`Task` and ``KEYS``, the rules of its
-yaml's keys (:mod:`trackrl.core.config_schema`; those every task shares: :data:`TASK_KEYS`, those of
+yaml's keys (:mod:`trackrl_core.config_schema`; those every task shares: :data:`TASK_KEYS`, those of
 the object tasks: :data:`OBJECT_TASK_KEYS`), plus one yaml ``conf/task/<name>.yaml`` (the yaml's
 ``module`` names the module: the built-in ones are ``envs/tasks/<name>.py``), which also names
 the task's own observation terms (``observations.policy`` / ``observations.critic``, appended to the
@@ -44,10 +44,10 @@ import torch
 from envs import pregrasp
 from envs.observations import quat_rotate
 from envs.tasks import scene
-from trackrl.core.config_schema import OPT, C, F, Fs, I, M, Pos, S, Ss, shared
+from trackrl_core.config_schema import OPT, C, F, Fs, I, M, Pos, S, Ss, shared
 
 # The keys every task's yaml holds (conf/task/_base.yaml and the task's own), relative to ``task``:
-# checked when the config is composed (trackrl.core.validation) and when the registry builds the task.
+# checked when the config is composed (trackrl_core.validation) and when the registry builds the task.
 TASK_KEYS = (
     S("name"), Pos("hold_seconds"), M("observations"), M("terminations"),   # their terms: envs/terms.py loads them
     *shared("conf/task/_base.yaml", I("num_points", 1), I("cloud_seed", 0),

@@ -20,9 +20,9 @@ from envs.observations import quat_rotate
 from envs.rewards import PerWorldTerm
 from envs.tasks import scene
 from envs.tasks.base import TASK_KEYS, Task
-from trackrl.core.config_schema import F, Fs, Pos
+from trackrl_core.config_schema import F, Fs, Pos
 
-KEYS = TASK_KEYS + (   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+KEYS = TASK_KEYS + (   # the rules of its yaml's keys (trackrl_core/config_schema.py)
     Pos("success_opening"), Fs("cabinet.pos", length=2), F("cabinet.yaw"),
     *[Pos(f"cabinet.{k}") for k in ("width", "height", "depth", "drawer_height", "travel")])
 

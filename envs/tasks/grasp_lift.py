@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from envs.tasks.base import LIFT_TASK_KEYS, ObjectTask
 
-KEYS = LIFT_TASK_KEYS   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+KEYS = LIFT_TASK_KEYS   # the rules of its yaml's keys (trackrl_core/config_schema.py)
 
 
 class GraspLift(ObjectTask):

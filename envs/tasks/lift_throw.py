@@ -16,9 +16,9 @@ import torch
 
 from envs.tasks import scene
 from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, sample_uniform
-from trackrl.core.config_schema import F, Fs, Pos
+from trackrl_core.config_schema import F, Fs, Pos
 
-KEYS = OBJECT_TASK_KEYS + (   # the rules of its yaml's keys (trackrl/core/config_schema.py)
+KEYS = OBJECT_TASK_KEYS + (   # the rules of its yaml's keys (trackrl_core/config_schema.py)
     Fs("bin_inner_half", 0.0, length=2, lo_open=True), Pos("bin_height"),
     Fs("bin_low", length=2, at_most="bin_high"), Fs("bin_high", length=2), F("goal_above"), Pos("rest_speed"))
 

@@ -1,7 +1,7 @@
 """Task registry: a task yaml's ``module`` names the module whose ``make_task(cfg)`` builds it.
 
 That module also declares the rules of the yaml's keys (``KEYS``: :mod:`envs.tasks.base`), which
-:func:`trackrl.core.validation.validate` checks when a stage's config is composed, and
+:func:`trackrl_core.validation.validate` checks when a stage's config is composed, and
 :func:`make_task` again before it builds the task. The built-in tasks are the modules in
 ``envs/tasks`` that define ``make_task`` and ``KEYS``, each with its config ``conf/task/<name>.yaml``
 (``tests/test_tasks.py`` sweeps :func:`known_tasks`); a task elsewhere (a test's own, a user's
@@ -15,8 +15,8 @@ import pkgutil
 from pathlib import Path
 
 from envs.tasks.base import Task
-from trackrl.core.errors import ConfigError
-from trackrl.core.validation import validate
+from trackrl_core.errors import ConfigError
+from trackrl_core.validation import validate
 
 _PKG = Path(__file__).resolve().parent
 

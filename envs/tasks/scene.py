@@ -31,8 +31,8 @@ import numpy as np
 import torch
 
 from envs import physics
-from trackrl.core.errors import ConfigError, DataError
-from trackrl.core.objects import OBJECT_IDS, OBJECT_MASS, load_mesh, surface_points
+from trackrl_core.errors import ConfigError, DataError
+from trackrl_core.objects import OBJECT_IDS, OBJECT_MASS, load_mesh, surface_points
 
 MESH = mujoco.mjtGeom.mjGEOM_MESH
 BOX = mujoco.mjtGeom.mjGEOM_BOX
@@ -46,7 +46,7 @@ class ObjectAsset:
     label: int                 # DexYCB id 1..21 (the predictor's label)
     mass: float                # kg
     hull: np.ndarray           # [V, 3] collision-hull vertices, mesh frame
-    points: np.ndarray         # [P, 3] surface points (trackrl.core.objects.surface_points), mesh frame
+    points: np.ndarray         # [P, 3] surface points (trackrl_core.objects.surface_points), mesh frame
     box_pos: np.ndarray        # oriented bounding box centre, half sizes, quat (w, x, y, z)
     box_half: np.ndarray
     box_quat: np.ndarray

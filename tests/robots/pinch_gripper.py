@@ -14,7 +14,7 @@ import mujoco
 
 from envs.robots import parts, xarm7
 from envs.robots.parts import FingerJoint as J
-from trackrl.core.config_schema import Pos
+from trackrl_core.config_schema import Pos
 
 KEYS = xarm7.ARM_HAND_KEYS + parts.HAND_GAINS_KEYS + (Pos("jaw_width"),)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 
 from envs.tasks.base import OBJECT_TASK_KEYS, ObjectTask, sample_uniform
-from trackrl.core.config_schema import Fs
+from trackrl_core.config_schema import Fs
 
 KEYS = OBJECT_TASK_KEYS + (Fs("goal_offset_low", length=2, at_most="goal_offset_high"), Fs("goal_offset_high", length=2))
 

@@ -10,7 +10,7 @@
 # 'hydra/launcher/submitit_slurm'"): this file only sets values on top of the plugin's own
 # `submitit_slurm` config (its SlurmQueueConf). One run = one GPU (scale=gpu: 16k worlds, device=cuda).
 #
-# Preemption and time limits (trackrl/core/preempt.py, runners/resume.py): on submitit's checkpoint signal
+# Preemption and time limits (trackrl_core/preempt.py, runners/resume.py): on submitit's checkpoint signal
 # (SIGUSR2, `signal_delay_s` before the time limit, or on preemption where Slurm's
 # PreemptParameters=send_user_signal) a run finishes its iteration, writes a checkpoint and submitit
 # requeues the job; on SIGTERM (preemption, scancel) it checkpoints and exits with status 143. A

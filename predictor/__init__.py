@@ -2,7 +2,7 @@
 
 Public API (the PPO stage codes against this)::
 
-    from trackrl.predictor import load_predictor, IncrementalPredictor, predictor_artifact
+    from predictor import load_predictor, IncrementalPredictor, predictor_artifact
     model = load_predictor(artifact_or_path, device)   # eval-mode nn.Module; model.meta: context,
                                                        # max_objects, num_points, vocab, fps, ...
     inc = IncrementalPredictor(model, num_envs, device, dtype=torch.float32 | torch.bfloat16)
@@ -15,10 +15,10 @@ augmentation), ``fit`` (the training loop), ``evaluate`` / ``guidance`` (metrics
 ``artifact`` (the schema, writer and readers), ``build`` (the cached job), ``train`` (the command).
 """
 
-from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, load_predictor
-from trackrl.predictor.build import predictor_artifact
-from trackrl.predictor.incremental import IncrementalPredictor
-from trackrl.predictor.model import ModelConfig, Predictor, build_model
+from predictor.artifact import SCHEMA_VERSION, STAGE, load_predictor
+from predictor.build import predictor_artifact
+from predictor.incremental import IncrementalPredictor
+from predictor.model import ModelConfig, Predictor, build_model
 
 __all__ = ["load_predictor", "IncrementalPredictor", "predictor_artifact", "Predictor", "ModelConfig",
            "build_model", "STAGE", "SCHEMA_VERSION"]

@@ -8,7 +8,7 @@ its module, next to the code that writes them, as ``SCHEMA`` text):
     ``schema_version``  integer; readers refuse other versions
     ``config``          the stage's resolved config (JSON object)
     ``upstream``        ``{artifact name: digest}`` (:attr:`Artifact.digest`) of the artifacts it was made from
-    ``key``             the cache key the artifact is stored under (:func:`trackrl.core.cache.cache_key`)
+    ``key``             the cache key the artifact is stored under (:func:`trackrl_core.cache.cache_key`)
     ``git_rev``         the project's git revision (``-dirty`` if the tree had changes)
     ``created``         ISO-8601 UTC creation time
 * typed messages: JSON channels (``message_encoding=json``, ``schema_encoding=jsonschema``, each
@@ -24,9 +24,9 @@ its module, next to the code that writes them, as ``SCHEMA`` text):
 Writes are atomic: a hidden temporary file in the target folder, fsynced, renamed over the target;
 a writer killed midway leaves only the temporary file, which no reader opens (not ``*.mcap``).
 
-Caching (a stage's artifact under its cache key, reused while valid) is :mod:`trackrl.core.cache`.
+Caching (a stage's artifact under its cache key, reused while valid) is :mod:`trackrl_core.cache`.
 An artifact's digest is its content
-digest (:mod:`trackrl.core.checksums`: no times in it, so an identical rebuild keeps it), recorded with a
+digest (:mod:`trackrl_core.checksums`: no times in it, so an identical rebuild keeps it), recorded with a
 checksum of the rest in a ``trackrl.content`` metadata record and verified on opening: a file
 corrupted anywhere is an :class:`ArtifactError`, so a corrupted cache entry is rebuilt.
 """
@@ -45,9 +45,9 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from trackrl.core import atomic, checksums
-from trackrl.core.checksums import CONTENT_RECORD, IDENTITY_FIELDS, ContentHash, file_digest  # noqa: F401 (re-export)
-from trackrl.core.errors import ArtifactError
+from trackrl_core import atomic, checksums
+from trackrl_core.checksums import CONTENT_RECORD, IDENTITY_FIELDS, ContentHash, file_digest  # noqa: F401 (re-export)
+from trackrl_core.errors import ArtifactError
 
 _MAGIC = b"\x89MCAP0\r\n"
 _LIBRARY = "trackrl"
@@ -66,7 +66,7 @@ class ArtifactMeta:
 
 def git_revision() -> str:
     """The project's git revision, ``unknown`` outside a checkout."""
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[1]
     try:
         head = subprocess.run(["git", "rev-parse", "--verify", "-q", "HEAD"], cwd=root,
                               capture_output=True, text=True, timeout=10)
@@ -104,7 +104,7 @@ class ArtifactWriter:
             self._w = Writer(self._fh, compression=CompressionType.ZSTD)
             self._w.start(profile="", library=_LIBRARY)
             self._w.add_metadata("trackrl", record)
-        # the content digest (trackrl.core.checksums): git_rev and created are not part of what was made
+        # the content digest (trackrl_core.checksums): git_rev and created are not part of what was made
         self._content = ContentHash({k: json.loads(record[k]) for k in IDENTITY_FIELDS})
         self.digest: str | None = None   # set by commit()
         self._done = False
@@ -115,7 +115,7 @@ class ArtifactWriter:
         """A JSON message on ``topic``; ``schema`` (the channel's JSON Schema) is registered with the
         channel's first message (later messages on the topic must fit the same schema). ``volatile``
         (given with the topic's first message): the topic carries timings, so it is checked but not
-        part of the content digest (:mod:`trackrl.core.checksums`)."""
+        part of the content digest (:mod:`trackrl_core.checksums`)."""
         if topic not in self._json_channels:
             self._declare(topic, volatile)
             if not schema.get("properties") and schema.get("type") == "object":
@@ -296,7 +296,7 @@ class Artifact:
 
     @property
     def digest(self) -> str:
-        """The content digest (:mod:`trackrl.core.checksums`: equal for identical rebuilds); the file's
+        """The content digest (:mod:`trackrl_core.checksums`: equal for identical rebuilds); the file's
         sha256 for an artifact written before content digests existed."""
         if self._digest is None:
             self._digest = self._content["digest"] if self._content else file_digest(self.path)

@@ -7,7 +7,7 @@
   hosts a pid says nothing about another host's processes, and their files are left alone.
 * Any exception inside the write — Ctrl-C (``KeyboardInterrupt``) and a failing rename included —
   removes the temporary file before it propagates (:func:`cleaned`), so a full disk stays no fuller.
-* A full disk (``ENOSPC``, or a quota: ``EDQUOT``) is one :class:`~trackrl.core.errors.TrackrlError` line
+* A full disk (``ENOSPC``, or a quota: ``EDQUOT``) is one :class:`~trackrl_core.errors.TrackrlError` line
   naming the file and the free space left (:func:`write_error`) instead of a traceback; torch's own
   zip writer turns it into "unexpected pos", so checkpoints are serialised in memory first and written
   here as bytes.
@@ -28,7 +28,7 @@ import zlib
 from pathlib import Path
 from typing import Callable, Iterator
 
-from trackrl.core.errors import TrackrlError
+from trackrl_core.errors import TrackrlError
 
 HOST = f"{zlib.crc32(socket.gethostname().encode()):08x}"[:6]
 # this module's names, and the ones older trackrl wrote (".<name>.<pid>.tmp", "<name>.<pid>.tmp")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trackrl.core.foxglove import _timestamp
+from trackrl_core.foxglove import _timestamp
 
 DRAWN_GROUPS = 3   # MuJoCo's viewer shows geom groups 0-2 by default
 

@@ -1,13 +1,13 @@
 """The training loop of Π_h (:func:`train_predictor`; the cached job around it is
-:mod:`trackrl.predictor.build`, the command ``python -m trackrl.predictor.train``).
+:mod:`predictor.build`, the command ``python -m predictor.train``).
 
-Teacher forcing over windows of the training split (:mod:`trackrl.predictor.data`), loss on the
+Teacher forcing over windows of the training split (:mod:`predictor.data`), loss on the
 normalised next-step error (MSE; ``l1`` as in the released code), Gaussian noise on *input*
 keypoints only, scene-consistent augmentation, AdamW with linear warmup + cosine decay, gradient
 clipping, bf16 autocast on CUDA. A checkpoint is written after every ``checkpoint_every`` epochs
 (and the last) next to the artifact, with the validation loss;
 ``resume=true`` continues from it (same data order: each epoch's shuffle and augmentation are
-seeded by (seed, epoch)). A stop signal (:mod:`trackrl.core.preempt`: preemption, a time limit) ends the
+seeded by (seed, epoch)). A stop signal (:mod:`trackrl_core.preempt`: preemption, a time limit) ends the
 job after the current epoch with its checkpoint; launched again, it continues. A non-finite loss
 stops the job with one message and leaves the last good checkpoint in place. TensorBoard scalars go
 to ``tb_dir`` (the command's Hydra run folder).
@@ -22,11 +22,11 @@ from pathlib import Path
 
 import torch
 
-from trackrl.core import atomic, preempt
-from trackrl.core.errors import ConfigError, TrackrlError
-from trackrl.predictor.data import (MotionData, augment, check_trainable, gather,
+from trackrl_core import atomic, preempt
+from trackrl_core.errors import ConfigError, TrackrlError
+from predictor.data import (MotionData, augment, check_trainable, gather,
                                     normalization_stats, tile_windows)
-from trackrl.predictor.model import ModelConfig, Predictor, build_model
+from predictor.model import ModelConfig, Predictor, build_model
 
 
 class TrainingDiverged(TrackrlError):

@@ -8,7 +8,7 @@ force every later stage to recompute. :class:`ContentHash` instead hashes, in wr
 * ``digest``   the stage, schema version, config, upstream digests and key; every message of the
   topics that are not *volatile* (topic + payload); every attachment (name, media type and, for
   npz, the arrays' names, dtypes, shapes and bytes rather than the zip bytes). Same inputs and
-  config -> same digest; this is :attr:`trackrl.core.artifacts.Artifact.digest`, what cache keys use.
+  config -> same digest; this is :attr:`trackrl_core.artifacts.Artifact.digest`, what cache keys use.
 * ``volatile`` the messages of volatile topics: those that carry wall-clock times or durations
   (timing summaries, Foxglove scenes stamped with log times). Not part of the identity, but
   checked like the rest, so a file corrupted anywhere fails verification.

@@ -38,10 +38,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from trackrl.core import atomic
-from trackrl.predictor.data import MotionData, clouds_at
-from trackrl.predictor.incremental import IncrementalPredictor
-from trackrl.predictor.model import Predictor
+from trackrl_core import atomic
+from predictor.data import MotionData, clouds_at
+from predictor.incremental import IncrementalPredictor
+from predictor.model import Predictor
 
 BASELINES = ("constant_velocity", "constant_position")
 SCORES = ("surf_mm", "err_mm", "reach", "rise")

@@ -1,5 +1,5 @@
 """What every stage entry point shares: the config folder, config -> dict, CPU threading, and
-turning a :class:`~trackrl.core.errors.TrackrlError` into one clear line instead of a traceback.
+turning a :class:`~trackrl_core.errors.TrackrlError` into one clear line instead of a traceback.
 
 A stage is a plain function ``run(cfg) -> result`` that tests call directly, wrapped by a thin
 ``@hydra.main`` in its module::
@@ -20,9 +20,9 @@ from typing import Iterator, Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from trackrl.core.errors import TrackrlError
+from trackrl_core.errors import TrackrlError
 
-CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
 def to_dict(cfg: DictConfig | dict) -> dict:
@@ -63,8 +63,8 @@ def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
 @contextlib.contextmanager
 def user_errors() -> Iterator[None]:
     """Report a TrackrlError as ``error: <message>`` on stderr and exit with status 2; Ctrl-C is one
-    line and status 130 (:func:`trackrl.core.preempt.interruptible`)."""
-    from trackrl.core.preempt import interruptible
+    line and status 130 (:func:`trackrl_core.preempt.interruptible`)."""
+    from trackrl_core.preempt import interruptible
 
     try:
         with interruptible():
@@ -105,7 +105,7 @@ def check_internal_choices(args: Sequence[str]) -> None:
 def check_run_dir(args: Sequence[str]) -> None:
     """A ``hydra.run.dir=<folder>`` among the command-line arguments must be a writable folder (made
     if missing): Hydra itself would stop on it with a traceback."""
-    from trackrl.core.validation import check_writable
+    from trackrl_core.validation import check_writable
 
     check_internal_choices(args)   # the one command-line check every stage's entry point makes first
     for a in args:

@@ -1,11 +1,11 @@
 """Stage 2 command: train Π_h on ``human_motion.mcap`` and write ``predictor.mcap``.
 
-    python -m trackrl.predictor.train                     # conf/predictor_train.yaml (predictor=paper)
-    python -m trackrl.predictor.train predictor=tiny device=cpu
+    python -m predictor.train                     # conf/predictor_train.yaml (predictor=paper)
+    python -m predictor.train predictor=tiny device=cpu
 
 Stage 1 is built first if its artifact is missing; a cache hit does nothing. The job is
-:func:`trackrl.predictor.build.predictor_artifact`; TensorBoard scalars go to the Hydra run folder.
-A stop signal (:mod:`trackrl.core.preempt`) ends training after the current epoch with its checkpoint.
+:func:`predictor.build.predictor_artifact`; TensorBoard scalars go to the Hydra run folder.
+A stop signal (:mod:`trackrl_core.preempt`) ends training after the current epoch with its checkpoint.
 """
 
 from __future__ import annotations
@@ -17,18 +17,18 @@ import sys
 import hydra
 from hydra.core.hydra_config import HydraConfig
 
-from trackrl.core import preempt
-from trackrl.predictor.build import predictor_artifact
-from trackrl.core.stage import CONF_DIR, check_run_dir, user_errors
+from trackrl_core import preempt
+from predictor.build import predictor_artifact
+from trackrl_core.stage import CONF_DIR, check_run_dir, user_errors
 
 
 def main() -> None:
     """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
     with user_errors():
         check_run_dir(sys.argv[1:])
-    from trackrl.core.preempt import exit_quietly
+    from trackrl_core.preempt import exit_quietly
 
-    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl.core.preempt)
+    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)
         hydra_main()
 
 

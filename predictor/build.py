@@ -1,8 +1,8 @@
 """Stage 2 as a cached job: ``predictor_artifact(cfg)`` finds ``predictor.mcap`` in the cache or
 trains Π_h on the stage-1 artifact (taken from its cache or built first) and writes it.
 
-The artifact's contents are :mod:`trackrl.predictor.artifact`; the training loop is
-:mod:`trackrl.predictor.fit`, the validation metrics :mod:`trackrl.predictor.evaluate`. Next to the
+The artifact's contents are :mod:`predictor.artifact`; the training loop is
+:mod:`predictor.fit`, the validation metrics :mod:`predictor.evaluate`. Next to the
 file: ``predictor_eval.png`` (error bars and drift curves) and ``checkpoint.pt`` (the loop's resumable
 checkpoint).
 """
@@ -14,14 +14,14 @@ from pathlib import Path
 import torch
 
 from data_pipeline import human_motion_artifact
-from trackrl.core.artifacts import Artifact
-from trackrl.core.cache import artifacts_dir, cached
-from trackrl.core.devices import resolve_device
-from trackrl.predictor.artifact import SCHEMA_VERSION, STAGE, stage_key, write_predictor
-from trackrl.predictor.data import load_motion, open_motion
-from trackrl.core.config_schema import STAGE2
-from trackrl.core.stage import setup_torch, to_dict
-from trackrl.core.validation import validate
+from trackrl_core.artifacts import Artifact
+from trackrl_core.cache import artifacts_dir, cached
+from trackrl_core.devices import resolve_device
+from predictor.artifact import SCHEMA_VERSION, STAGE, stage_key, write_predictor
+from predictor.data import load_motion, open_motion
+from trackrl_core.config_schema import STAGE2
+from trackrl_core.stage import setup_torch, to_dict
+from trackrl_core.validation import validate
 
 PLOT_NAME = "predictor_eval.png"
 CHECKPOINT_NAME = "checkpoint.pt"
@@ -55,8 +55,8 @@ def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_d
 
 def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: str,
                     device: torch.device, resume: bool, tb_dir: Path | None, progress: bool, log=print):
-    from trackrl.predictor.evaluate import evaluate, format_table, plot, viz_sequences
-    from trackrl.predictor.fit import train_predictor
+    from predictor.evaluate import evaluate, format_table, plot, viz_sequences
+    from predictor.fit import train_predictor
 
     path = Path(path)
     model, history, timing = train_predictor(pcfg, data, path.parent / CHECKPOINT_NAME, device=device,

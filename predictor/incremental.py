@@ -34,8 +34,8 @@ import copy
 
 import torch
 
-from trackrl.core.errors import ConfigError
-from trackrl.predictor.model import NUM_FINGERTIPS, Predictor
+from trackrl_core.errors import ConfigError
+from predictor.model import NUM_FINGERTIPS, Predictor
 
 
 class IncrementalPredictor:

@@ -1,7 +1,7 @@
 """The stage caches: a stage's artifact lives at ``<artifacts_dir>/<stage>/<key>/<stage>.mcap``, where
 ``key`` (:func:`cache_key`) hashes the stage's config together with its upstream digests;
 :func:`cached` returns an existing valid artifact instead of recomputing it unless ``force`` is set.
-Validity is :class:`trackrl.core.artifacts.Artifact`'s: a file corrupted anywhere does not open, so a
+Validity is :class:`trackrl_core.artifacts.Artifact`'s: a file corrupted anywhere does not open, so a
 corrupted cache entry is rebuilt.
 """
 
@@ -13,9 +13,9 @@ import os
 from pathlib import Path
 from typing import Any, Callable
 
-from trackrl.core import atomic
-from trackrl.core.artifacts import Artifact
-from trackrl.core.errors import ArtifactError, ConfigError
+from trackrl_core import atomic
+from trackrl_core.artifacts import Artifact
+from trackrl_core.errors import ArtifactError, ConfigError
 
 
 def cache_key(*parts: Any) -> str:

@@ -1,7 +1,7 @@
 """Foxglove message builders shared by every stage that writes visualisation channels.
 
 Messages are ``foxglove_schemas_protobuf`` objects; write them with
-:meth:`trackrl.core.artifacts.ArtifactWriter.write_proto` (``log_time_ns`` = the message timestamp).
+:meth:`trackrl_core.artifacts.ArtifactWriter.write_proto` (``log_time_ns`` = the message timestamp).
 Positions are metres in ``frame_id`` (trackrl uses ``"table"``, :mod:`data_pipeline.frames`).
 
     scene_update(t_ns, {"hand": (tips [6, 3], (1, .3, .2, 1))}, sphere_size=0.015)

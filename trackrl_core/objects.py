@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trackrl.core.errors import DataError
+from trackrl_core.errors import DataError
 
 # DexYCB object ids (1-21) -> YCB names; docs/reference.md §4.
 DEXYCB_OBJECTS: dict[int, str] = {

@@ -16,7 +16,7 @@ import os
 
 import torch
 
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 CHOICES = "'auto', 'cpu', 'cuda' or 'cuda:N'"
 

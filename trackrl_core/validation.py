@@ -1,13 +1,13 @@
 """``validate(cfg, groups)``: check a composed stage config before any work starts.
 
 Every entry point's plain function calls it right after composing (stage 1:
-:data:`~trackrl.core.config_schema.STAGE1`, stage 2: ``STAGE2``, stage 3: ``STAGE3``). It checks the
-types and ranges of :mod:`trackrl.core.config_schema` -- for the task and the robot, the ``KEYS`` of
+:data:`~trackrl_core.config_schema.STAGE1`, stage 2: ``STAGE2``, stage 3: ``STAGE3``). It checks the
+types and ranges of :mod:`trackrl_core.config_schema` -- for the task and the robot, the ``KEYS`` of
 the module their yaml names (:func:`code_rules`) --, refuses NaN/inf in every float of the groups it
 reads, checks what must exist (a DexYCB root, a file a rule names, such as a custom robot's MJCF) and
 that ``artifacts_dir`` is writable (probed with a temporary file), and for stage 3 that the Π_h it
 would train fits the task (label vocabulary, cloud size) -- all before minutes of stage 1-2 work.
-Every problem found is named in one :class:`~trackrl.core.errors.ConfigError` line: ``key=value:
+Every problem found is named in one :class:`~trackrl_core.errors.ConfigError` line: ``key=value:
 expected ...``. The task and robot registries run the same check on their group alone when they
 build one (an env composed without a stage's validation).
 """
@@ -22,10 +22,10 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from trackrl.core.config_schema import CODE_GROUPS, GROUPS, Rule
-from trackrl.core.errors import ConfigError, DataError
+from trackrl_core.config_schema import CODE_GROUPS, GROUPS, Rule
+from trackrl_core.errors import ConfigError, DataError
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 _ABSENT = object()
 _MISSING = "???"
@@ -151,7 +151,7 @@ def non_finite(node: Any, prefix: str) -> Iterator[str]:
 
 
 def code_rules(c: dict, group: str) -> tuple[list[Rule], str | None]:
-    """The rules the code of a :data:`~trackrl.core.config_schema.CODE_GROUPS` group declares: the
+    """The rules the code of a :data:`~trackrl_core.config_schema.CODE_GROUPS` group declares: the
     ``KEYS`` of the module its yaml names (``<group>.module``), their paths put under ``group``, and
     None; or no rules and the one problem of finding them (a module that does not import, declares
     no ``KEYS`` or no factory)."""
@@ -170,7 +170,7 @@ def code_rules(c: dict, group: str) -> tuple[list[Rule], str | None]:
         return [], f"{key}: {where} defines no {factory}(cfg)"
     keys = getattr(code, "KEYS", None)
     if not isinstance(keys, (tuple, list)) or not all(isinstance(r, Rule) for r in keys):
-        return [], f"{key}: {where} declares no KEYS (the rules of its yaml's keys: trackrl/core/config_schema.py)"
+        return [], f"{key}: {where} declares no KEYS (the rules of its yaml's keys: trackrl_core/config_schema.py)"
     hint = f"declared by the KEYS of {where}: the yaml of {group}={node.get('name')} must set it"
     return [dataclasses.replace(r, path=f"{group}.{r.path}", hint=r.hint or hint) for r in keys], None
 
@@ -271,7 +271,7 @@ def check_writable(folder: str | os.PathLike, key: str) -> None:
 def check_artifacts_dir(folder: str) -> None:
     """A writable ``artifacts_dir``; an existing read-only one (a shared, complete cache) is accepted
     with a warning: its hits need only reads, and a miss is refused when it must write
-    (:func:`trackrl.core.atomic.prepare_folder`)."""
+    (:func:`trackrl_core.atomic.prepare_folder`)."""
     path = Path(folder).absolute()
     if path.is_dir() and not os.access(path, os.W_OK):
         print(f"[trackrl] warning: artifacts_dir={folder} is read-only: only artifacts already in it can be used")

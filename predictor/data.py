@@ -26,8 +26,8 @@ import numpy as np
 import torch
 
 from data_pipeline import schema
-from trackrl.core.artifacts import Artifact
-from trackrl.core.errors import ArtifactError, ConfigError, DataError
+from trackrl_core.artifacts import Artifact
+from trackrl_core.errors import ArtifactError, ConfigError, DataError
 
 # the arrays of motion.npz this stage reads (seq_mirrored is for people, not for Π_h)
 _READ = ("fingertips", "wrist", "object_pos", "object_quat", "seq_start", "seq_object_ids", "seq_goal",

@@ -1,7 +1,7 @@
 """One exception family for every input problem trackrl reports to a person.
 
 Entry points catch :class:`TrackrlError` and print its message (which names the file or config key
-and what was expected) instead of a traceback; see :func:`trackrl.core.stage.user_errors`.
+and what was expected) instead of a traceback; see :func:`trackrl_core.stage.user_errors`.
 """
 
 

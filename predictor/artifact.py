@@ -1,5 +1,5 @@
 """The ``predictor`` artifact (stage 2 output), schema version 1: its key, writer and readers
-(:mod:`trackrl.predictor.build` trains and caches it).
+(:mod:`predictor.build` trains and caches it).
 
 SCHEMA. File ``<artifacts_dir>/predictor/<key>/predictor.mcap`` with key =
 ``cache_key(predictor config group, human_motion digest, SCHEMA_VERSION, MODEL_REVISION)``:
@@ -10,7 +10,7 @@ SCHEMA. File ``<artifacts_dir>/predictor/<key>/predictor.mcap`` with key =
   state dict holds the normalisation buffers (pos_mean, pos_std, out_std; table frame, metres).
 * attachment ``normalization.npz``: the same three arrays, for readers without torch.
 * JSON ``/predictor/model_config``: one message, the ModelConfig (context, max_objects, ...).
-* JSON ``/predictor/metrics``: one message: ``eval`` (see :mod:`trackrl.predictor.evaluate`:
+* JSON ``/predictor/metrics``: one message: ``eval`` (see :mod:`predictor.evaluate`:
   one_step_mm and drift_mm per method and fingertip), ``timing``, ``table`` (printed text).
 * JSON ``/predictor/train_log``: one message per epoch {epoch, step, train_loss, val_loss}.
   (Log times are wall-clock, at writing; the rollouts follow at the data's frame rate.)
@@ -27,11 +27,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from trackrl.core.artifacts import Artifact, ArtifactWriter
-from trackrl.core.cache import cache_key
-from trackrl.core.errors import ArtifactError
-from trackrl.predictor.model import ModelConfig, Predictor
-from trackrl.core.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj
+from trackrl_core.artifacts import Artifact, ArtifactWriter
+from trackrl_core.cache import cache_key
+from trackrl_core.errors import ArtifactError
+from predictor.model import ModelConfig, Predictor
+from trackrl_core.schemas import ANY_MAP, INT, INT_LIST, NUM, STR, obj
 
 STAGE = "predictor"
 SCHEMA_VERSION = 1
@@ -44,7 +44,7 @@ MODEL_CONFIG_SCHEMA = obj({"context": INT, "layers": INT, "heads": INT, "hidden"
                           title="Π_h's ModelConfig")
 METRICS_SCHEMA = obj({"eval": {**ANY_MAP, "properties": {"split": STR, "sequences": INT}},
                       "timing": {**ANY_MAP, "additionalProperties": True}, "table": STR},
-                     title="validation errors (trackrl.predictor.evaluate), timings, printed table")
+                     title="validation errors (predictor.evaluate), timings, printed table")
 TRAIN_LOG_SCHEMA = obj({"epoch": INT, "step": INT, "train_loss": NUM, "val_loss": NUM},
                        required=["epoch", "step", "train_loss"], title="one training epoch")
 
@@ -71,7 +71,7 @@ def write_predictor(path: Path, pcfg: dict, model: Predictor, *, fps: float, key
 
 
 def _write_rollouts(w: ArtifactWriter, viz, fps: float) -> None:
-    from trackrl.core import foxglove
+    from trackrl_core import foxglove
 
     frame, start = 0, w.timeline()
     for true, pred, clouds, mask in viz:

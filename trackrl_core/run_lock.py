@@ -31,8 +31,8 @@ import sys
 from pathlib import Path
 from typing import Iterator
 
-from trackrl.core.atomic import pid_alive
-from trackrl.core.errors import ConfigError
+from trackrl_core.atomic import pid_alive
+from trackrl_core.errors import ConfigError
 
 LOCK_NAME = ".trackrl.lock"
 _held: dict[Path, int] = {}     # run folder -> the open, locked lock file of this process

@@ -16,10 +16,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from trackrl.core import atomic
-from trackrl.predictor.data import MotionData, clouds_at, gather, tile_windows
-from trackrl.predictor.incremental import IncrementalPredictor
-from trackrl.predictor.model import Predictor
+from trackrl_core import atomic
+from predictor.data import MotionData, clouds_at, gather, tile_windows
+from predictor.incremental import IncrementalPredictor
+from predictor.model import Predictor
 
 FINGERS = ("thumb", "index", "middle", "ring", "little")
 METHODS = ("model", "constant_position", "constant_velocity")   # one-step and drift
@@ -119,7 +119,7 @@ def drift_errors(model: Predictor, data: MotionData, seqs: torch.Tensor, horizon
 
 
 def evaluate(model: Predictor, data: MotionData, ecfg: dict, window: int) -> dict:
-    from trackrl.predictor.guidance import guidance_eval
+    from predictor.guidance import guidance_eval
 
     val = data.sequences(1)
     if val.numel() == 0:
@@ -153,7 +153,7 @@ def format_table(metrics: dict) -> str:
     else:
         lines.append("closed-loop drift: no validation sequence is long enough")
     if metrics.get("guidance"):
-        from trackrl.predictor.guidance import format_guidance
+        from predictor.guidance import format_guidance
 
         lines.append(format_guidance(metrics["guidance"]))
     return "\n".join(lines)

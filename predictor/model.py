@@ -14,13 +14,13 @@ the order of the object slots), never to padded objects or to steps before the w
 distance t - t' (``position: relative``) or, like the authors' code, as a learned embedding of the
 absolute step index within the sequence (``position: timestep``, clamped at ``max_timestep``).
 Either way a token's keys/values never change once computed, so a world's stream can be decoded one
-step at a time with a ring buffer of the last L steps (:mod:`trackrl.predictor.incremental`) and
+step at a time with a ring buffer of the last L steps (:mod:`predictor.incremental`) and
 give exactly what the batched training forward gives on the same history.
 
 Stacking layers widens what an output depends on to R = layers * (L-1) + 1 steps
 (``receptive_field``): training therefore scores a position only if its window holds its whole
 stream history, i.e. the window starts at the sequence start or the position is >= R-1 steps in
-(:mod:`trackrl.predictor.data`).
+(:mod:`predictor.data`).
 
 Inputs and outputs are in the table frame (metres); normalisation (training-split statistics) lives
 in buffers of the model: clouds and keypoints share one per-axis mean/std so that their geometry
@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trackrl.core.errors import ConfigError
+from trackrl_core.errors import ConfigError
 
 NUM_FINGERTIPS = 5
 KP_DIM = NUM_FINGERTIPS * 3
@@ -56,7 +56,7 @@ class ModelConfig:
     pointnet: list[int] = field(default_factory=lambda: [64, 128, 256])  # per-point MLP widths
     max_objects: int = 5
     num_points: int = 100
-    vocab: int = 22              # goal labels 0..21 (trackrl.core.objects.NUM_LABELS)
+    vocab: int = 22              # goal labels 0..21 (trackrl_core.objects.NUM_LABELS)
     position: str = "relative"   # relative | timestep
     max_timestep: int = 256      # timestep embeddings (position=timestep); later steps clamp
     output: str = "delta"        # delta | absolute

@@ -4,7 +4,7 @@ Schedulers announce the end of a job with a signal some time before they kill it
 checkpoint signal (SIGUSR2 unless ``SUBMITIT_PREEMPT_SIGNAL`` names another) ``signal_delay_s``
 before the time limit, Slurm's SIGTERM on preemption or ``scancel``, SIGUSR1 from ``sbatch
 --signal``. Inside :func:`stop_on_signals` (``python -m trackrl.run`` and ``python -m
-trackrl.predictor.train`` run in it) these signals only set a flag. The training loops poll it at
+predictor.train`` run in it) these signals only set a flag. The training loops poll it at
 their clean points with :func:`check` — PPO after each learning iteration but the last
 (:class:`runners.runner.CurveLogger`), stage 2 after each epoch — which raises
 :class:`StopRequested`; the loop writes its checkpoint and lets it through. Leaving the block with it:
@@ -16,7 +16,7 @@ their clean points with :func:`check` — PPO after each learning iteration but 
 
 Ctrl-C (SIGINT) is a stop signal too, the person's own: the first one stops at the next clean point
 with a checkpoint (exit status 130), a second one stops at once — a ``KeyboardInterrupt`` that every
-write on its way cleans up after (:mod:`trackrl.core.atomic`), ending in one line, not a traceback
+write on its way cleans up after (:mod:`trackrl_core.atomic`), ending in one line, not a traceback
 (:func:`interruptible`; the stages without a training loop run in it alone).
 
 The relaunched job (same folder, same config) resumes from that checkpoint without ``resume=true``:

@@ -1,6 +1,6 @@
 """The typed schema of every config group: one table of (key path, type, range or choices) per group.
 
-:func:`trackrl.core.validation.validate` checks a composed config against these tables before a stage does
+:func:`trackrl_core.validation.validate` checks a composed config against these tables before a stage does
 any work, so a bad value is one line naming the key, the value and what is allowed (not a traceback
 minutes later). The defaults themselves live in the yaml files under ``conf/``; this module only says
 what a value may be. A path segment ``*`` matches every key of a mapping (e.g. every reward term).

@@ -1,7 +1,7 @@
 """Building blocks for the JSON Schemas of trackrl's JSON channels (draft 2020-12).
 
 Every JSON channel an artifact writes is registered with a schema that names its fields
-(:meth:`trackrl.core.artifacts.ArtifactWriter.write` refuses a bare ``{"type": "object"}``), so Foxglove
+(:meth:`trackrl_core.artifacts.ArtifactWriter.write` refuses a bare ``{"type": "object"}``), so Foxglove
 and :mod:`trackrl.mcap_check` know what a message holds. Each stage keeps its channels' schemas next
 to the code that writes them, built from these pieces::
 
