@@ -1,4 +1,4 @@
-"""Stage 3: PPO (rsl-rl 5.5.1) with the paper's tracking reward.
+"""Stage 3, learning: PPO (rsl-rl 5.5.1), the baselines and the stage-3 assembly that hands Π_h to the env.
 
 Public API::
 
