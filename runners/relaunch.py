@@ -79,13 +79,14 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
         return args                                  # start over in this folder, with the config as typed
     from omegaconf import OmegaConf
 
+    from runners.saved_config import current, current_override   # a run saved before today's keys
     from trackrl_core.config_schema import STAGE3
     from trackrl_core.stage import compose
     from trackrl_core.validation import validate
 
     saved_overrides = []
     if (record / "overrides.yaml").is_file():
-        saved_overrides = [str(o) for o in OmegaConf.load(record / "overrides.yaml")]
+        saved_overrides = [current_override(str(o)) for o in OmegaConf.load(record / "overrides.yaml")]
     typed = [a for a in args if not override_key(a).startswith("hydra.")]
     typed_keys = {override_key(a) for a in typed}
     combined = [o for o in saved_overrides if override_key(o) not in typed_keys
@@ -94,7 +95,7 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
         composed = compose("run", combined)
     except Exception as e:  # Hydra's own refusal (an unknown group or key): one line
         raise ConfigError(f"cannot relaunch {run_dir}: {str(e).splitlines()[0]}") from None
-    saved = comparable(_resolved(OmegaConf.load(record / "config.yaml")))
+    saved = comparable(current(_resolved(OmegaConf.load(record / "config.yaml"))))
     changed = differences(comparable(_resolved(composed)), saved)
     changed = [k for k in changed if k.split(".")[0] not in FREE_KEYS]
     if changed and not (mode is not None and mode.lower() == "true"):

@@ -19,6 +19,9 @@ run folder written before a config change (``models/`` keeps some) still plays.
   - ``terms.amp {func: OLD_STYLE_TERM, weight, params: {window, ...}}`` becomes
     ``observations.fingertip_window.steps = window``, ``algorithm.style_weight = weight × scale`` and
     ``algorithm.amp_cfg`` = the other params (conf/reward/amp.yaml).
+* :func:`current_override` — a saved command-line override of a key that has moved (the tracking term's
+  ``reward.terms.track.params.artifact`` / ``dtype``, now ``reward.commands.pi_h.*``), in today's key;
+  the relaunch (:mod:`runners.relaunch`) replays a run's saved overrides through it.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import copy
 OLD_TRACKING_TERM = "runners.tracking:TrackingReward"   # r_track's func in configs saved before commands
 OLD_STYLE_TERM = "runners.amp:AdversarialReward"          # AMP's style term in configs saved before then
 TASK_KEYS = ("module", "observations", "terminations")
+MOVED_OVERRIDES = {f"reward.terms.track.params.{k}": f"reward.commands.pi_h.{k}" for k in ("artifact", "dtype")}
 MOVED_TERMS = {f"envs.rewards:{name}": f"envs.tasks.cabinet:{name}"
                for name in ("drawer_open", "handle_grasp", "OpeningProgress")}
 
@@ -35,6 +39,14 @@ MOVED_TERMS = {f"envs.rewards:{name}": f"envs.tasks.cabinet:{name}"
 def current(c: dict) -> dict:
     """``c`` with every translation below applied (a current config comes back as it is)."""
     return with_current_reward(with_moved_terms(with_robot_module(with_task_terms(c))))
+
+
+def current_override(override: str) -> str:
+    """``key=value`` (optionally ``+``/``++``/``~`` prefixed) with a moved key in today's name."""
+    key, eq, value = override.partition("=")
+    prefix = key[: len(key) - len(key.lstrip("+~"))]
+    moved = MOVED_OVERRIDES.get(key[len(prefix):])
+    return f"{prefix}{moved}{eq}{value}" if moved else override
 
 
 def with_robot_module(c: dict) -> dict:

@@ -21,7 +21,7 @@ from trackrl_core.artifacts import Artifact, ArtifactWriter
 from trackrl_core.cache import cached
 from trackrl_core.config_schema import STAGE1, STAGE2, STAGE3
 from trackrl_core.errors import ArtifactError, ConfigError, DataError, TrackrlError
-from trackrl_core.stage import compose
+from trackrl_core.stage import compose, to_dict
 from trackrl_core.validation import validate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -236,6 +236,24 @@ def test_relaunch_restores_the_saved_config_or_refuses_writing_nothing(run_folde
     assert "scale=smoke" in more and more[-2:] == ["agent.max_iterations=9", f"hydra.run.dir={run_folder}"]
     fresh = [f"hydra.run.dir={run_folder}", "resume=false", "num_envs=8"]
     assert restore_run_overrides(fresh) == fresh      # starting over: the config as typed
+
+
+def test_relaunch_of_a_run_saved_with_the_old_tracking_keys_replays_them_in_todays(tmp_path):
+    from runners.relaunch import restore_run_overrides
+    from runners.saved_config import with_current_reward
+
+    folder, art = tmp_path / "run", tmp_path / "p.mcap"
+    (folder / ".hydra").mkdir(parents=True)
+    now = to_dict(compose("run", ["scale=smoke", f"reward.commands.pi_h.artifact={art}"]))
+    old = {k: v for k, v in now["reward"].items() if k != "commands"}
+    old["terms"] = {**old["terms"], "track": {"func": "runners.tracking:TrackingReward", "weight": 100.0,
+                                              "params": {"artifact": str(art), "norm": "l2sq", "scale": 1.0, "dtype": "auto"}}}
+    assert with_current_reward({**now, "reward": old})["reward"] == now["reward"]
+    OmegaConf.save(OmegaConf.create({**now, "reward": old}), folder / ".hydra" / "config.yaml")
+    OmegaConf.save(OmegaConf.create(["scale=smoke", f"reward.terms.track.params.artifact={art}"]),
+                   folder / ".hydra" / "overrides.yaml")
+    args = restore_run_overrides([f"hydra.run.dir={folder}"], log=lambda s: None)
+    assert args == ["scale=smoke", f"reward.commands.pi_h.artifact={art}", f"hydra.run.dir={folder}"]
 
 
 def _cli(*args):
