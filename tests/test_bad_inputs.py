@@ -70,6 +70,8 @@ def test_bad_values_are_one_line_naming_key_value_and_range(override, message):
     (["task=cabinet", "task.cabinet.width=0"], r"task.cabinet.width=0: expected a finite number > 0"),
     (["robot.home_hand.th_j0=abc"], r"robot.home_hand.th_j0='abc': expected a finite number"),
     (["~task.table_half"], r"task.table_half: missing"),   # the yaml (conf/task/_base.yaml) is its only default
+    (["+task.hold_secs=3"], r"task.hold_secs=3: not a key of task=grasp_lift; its keys .*'hold_seconds'"),   # a typo
+    (["robot=svh", "+robot.arm_sped=1"], r"robot.arm_sped=1: not a key of robot=svh; its keys .*'arm_speed'"),
 ])
 def test_task_and_robot_keys_the_envs_index_are_checked(overrides, message):
     with pytest.raises(ConfigError, match=message):

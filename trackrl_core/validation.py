@@ -199,7 +199,7 @@ def problems(c: dict, groups: Iterable[str]) -> list[str]:
     seen: set[str] = set()   # one problem per key (a key can match a general and a specific rule)
     for group in groups:
         rules, found_rules = group_rules(c, group)
-        found += found_rules
+        found += found_rules + (_undeclared(c, group, rules) if group in CODE_GROUPS and not found_rules else [])
         for rule in rules:
             for path, v in _expand(c, rule.path.split("."), ""):
                 msg = check_value(rule, path, v) or _pair_problem(rule, path, v, c)
@@ -210,6 +210,18 @@ def problems(c: dict, groups: Iterable[str]) -> list[str]:
             found += [f"{p}={_value_at(c, p)}: NaN/inf is not allowed" for p in non_finite(c[group], group)
                       if not any(m.startswith(p + "=") for m in found)]
     return found + _cross_checks(c, set(groups))
+
+
+def _undeclared(c: dict, group: str, rules: list[Rule]) -> list[str]:
+    """The keys of a task or robot yaml that no rule declares (a typo would otherwise be ignored)."""
+    node = c.get(group)
+    if not isinstance(node, dict):
+        return []
+    declared = {r.path.split(".")[1] for r in rules if r.path.startswith(group + ".") and "." in r.path}
+    if "*" in declared:
+        return []
+    return [f"{group}.{k}={node[k]!r}: not a key of {group}={node.get('name')}; its keys (the KEYS of "
+            f"{node.get('module')} and the {group} table): {sorted(declared)}" for k in node if k not in declared]
 
 
 def _value_at(c: dict, path: str) -> Any:
