@@ -7,7 +7,9 @@ refused inside the job would already have replaced the run's record with the ref
 
 :func:`restore_run_overrides` runs before Hydra does: when ``hydra.run.dir`` names a folder that holds
 a run's ``.hydra/config.yaml``, the run's saved overrides (``.hydra/overrides.yaml``) are put in front
-of the new ones, the result is composed and compared with the saved config. Keys that differ
+of the new ones (and its ``hydra.searchpath``, from ``.hydra/hydra.yaml``, unless one is typed: a task or
+robot kept outside the package is found through it), the result is composed and compared with the
+saved config, read in today's keys (:mod:`runners.saved_config`). Keys that differ
 (except :data:`runners.resume.FREE_KEYS`, which do not change what is trained) are refused, listed
 with both values, before anything is written; ``resume=true`` accepts them (continue the checkpoint
 with the new values, e.g. a higher ``agent.max_iterations``) and ``resume=false`` starts over in the
@@ -25,6 +27,7 @@ from trackrl_core.errors import ConfigError
 from trackrl_core.stage import override_value  # noqa: F401 (runners.launch imports it from here)
 
 RUN_DIR_KEYS = ("hydra.run.dir", "+hydra.run.dir", "++hydra.run.dir")
+SEARCHPATH = "hydra.searchpath"
 
 
 def override_key(override: str) -> str:
@@ -91,8 +94,10 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
     typed_keys = {override_key(a) for a in typed}
     combined = [o for o in saved_overrides if override_key(o) not in typed_keys
                 and not override_key(o).startswith("hydra.")] + typed
+    # a task or robot kept outside the package is found through the run's hydra.searchpath
+    search = [a for a in args if override_key(a) == SEARCHPATH] or _saved_searchpath(record)
     try:
-        composed = compose("run", combined)
+        composed = compose("run", search + combined)
     except Exception as e:  # Hydra's own refusal (an unknown group or key): one line
         raise ConfigError(f"cannot relaunch {run_dir}: {str(e).splitlines()[0]}") from None
     saved = comparable(current(_resolved(OmegaConf.load(record / "config.yaml"))))
@@ -107,7 +112,17 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
                           f"the new values, resume=false starts over in this folder, or choose another "
                           f"hydra.run.dir. Nothing was written")
     validate(composed, STAGE3, probe=False)
-    restored = [o for o in combined if o not in typed]
+    restored = [o for o in combined if o not in typed] + [o for o in search if o not in args]
     if restored:
         log(f"[trackrl] {run_dir}: the run's saved config is restored ({' '.join(restored)})")
-    return combined + [a for a in args if override_key(a).startswith("hydra.")]
+    return combined + [o for o in search if o not in args] + [a for a in args if override_key(a).startswith("hydra.")]
+
+
+def _saved_searchpath(record: Path) -> list[str]:
+    """The ``hydra.searchpath`` override the run was launched with (Hydra's ``.hydra/hydra.yaml``)."""
+    from omegaconf import OmegaConf
+
+    if not (record / "hydra.yaml").is_file():
+        return []
+    saved = OmegaConf.select(OmegaConf.load(record / "hydra.yaml"), "hydra.overrides.hydra", default=None) or []
+    return [str(o) for o in saved if override_key(str(o)) == SEARCHPATH]

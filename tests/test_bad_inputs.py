@@ -258,6 +258,21 @@ def test_relaunch_of_a_run_saved_with_the_old_tracking_keys_replays_them_in_toda
     assert args == ["scale=smoke", f"reward.commands.pi_h.artifact={art}", f"hydra.run.dir={folder}"]
 
 
+def test_relaunch_of_a_run_with_a_task_outside_the_package_keeps_its_searchpath(tmp_path):
+    from runners.relaunch import restore_run_overrides
+
+    search = f"hydra.searchpath=[file://{REPO / 'tests' / 'conf'}]"
+    folder = tmp_path / "run"
+    (folder / ".hydra").mkdir(parents=True)
+    over = ["scale=smoke", "task=push_brick"]
+    OmegaConf.save(compose("run", [search, *over]), folder / ".hydra" / "config.yaml")
+    OmegaConf.save(OmegaConf.create(over), folder / ".hydra" / "overrides.yaml")
+    OmegaConf.save(OmegaConf.create({"hydra": {"overrides": {"hydra": [search, f"hydra.run.dir={folder}"]}}}),
+                   folder / ".hydra" / "hydra.yaml")
+    args = restore_run_overrides([f"hydra.run.dir={folder}"], log=lambda s: None)
+    assert args == [*over, search, f"hydra.run.dir={folder}"]
+
+
 def _cli(*args):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     return subprocess.run([sys.executable, "-m", "trackrl.run", *args], cwd=REPO, env=env, capture_output=True,
