@@ -112,10 +112,11 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
                           f"the new values, resume=false starts over in this folder, or choose another "
                           f"hydra.run.dir. Nothing was written")
     validate(composed, STAGE3, probe=False)
-    restored = [o for o in combined if o not in typed] + [o for o in search if o not in args]
+    saved_search = [o for o in search if o not in args]
+    restored = [o for o in combined if o not in typed] + saved_search
     if restored:
         log(f"[trackrl] {run_dir}: the run's saved config is restored ({' '.join(restored)})")
-    return combined + [o for o in search if o not in args] + [a for a in args if override_key(a).startswith("hydra.")]
+    return combined + saved_search + [a for a in args if override_key(a).startswith("hydra.")]
 
 
 def _saved_searchpath(record: Path) -> list[str]:
