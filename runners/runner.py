@@ -231,6 +231,8 @@ class TrackrlRunner(OnPolicyRunner):
         infos["torch_rng"] = torch.get_rng_state()
         if torch.cuda.is_available() and str(self.device).startswith("cuda"):
             infos["cuda_rng"] = torch.cuda.get_rng_state(torch.device(self.device))
+        if hasattr(self.env, "resume_state"):
+            infos["env_state"] = self.env.resume_state()
         # rsl-rl's save, written to a temporary name and renamed (trackrl_core.atomic): a job killed mid-write
         # (a scheduler's SIGKILL after its grace time) leaves the previous checkpoint as the newest
         saved = self.alg.save()
@@ -258,13 +260,28 @@ class TrackrlRunner(OnPolicyRunner):
         except (RuntimeError, KeyError) as e:
             raise TrackrlError(f"{path}: checkpoint does not fit this config ({type(e).__name__}: {e})") from e
         self.logger.curves[:] = [r for r in infos.get("curves", []) if r["iteration"] <= it]  # type: ignore[attr-defined]
-        if "torch_rng" in infos and self.is_writer:
-            torch.set_rng_state(infos["torch_rng"])
-        if "cuda_rng" in infos and str(self.device).startswith("cuda") and self.is_writer:
-            torch.cuda.set_rng_state(infos["cuda_rng"], torch.device(self.device))
+        if self.is_writer:   # other ranks keep their own rank-seeded streams (module docstring)
+            restore_rng_states(infos, self.device, self.env)
+            if "env_state" in infos:
+                self.env.reset_all()   # the worlds restart from resets drawn by the restored generator
         self.current_learning_iteration = it + 1
         print(f"[trackrl] resumed {path} (iteration {it}, learning rate {self.alg.learning_rate:.3g})")
         return it + 1
+
+
+def restore_rng_states(infos: dict, device, env=None) -> None:
+    """Restore a checkpoint's RNG states (torch's CPU generator, the run device's CUDA generator) and,
+    given ``env``, its resume state (the reset generator; ``TrackEnv.restore_resume_state``).
+
+    The checkpoint was loaded with ``map_location`` = the run's device, which moves every tensor in
+    it, these CPU byte tensors too, onto that device; generator states are always set from the CPU."""
+    cpu = lambda t: t.to("cpu", torch.uint8)  # noqa: E731
+    if "torch_rng" in infos:
+        torch.set_rng_state(cpu(infos["torch_rng"]))
+    if "cuda_rng" in infos and str(device).startswith("cuda"):
+        torch.cuda.set_rng_state(cpu(infos["cuda_rng"]), torch.device(device))
+    if env is not None and "env_state" in infos and hasattr(env, "restore_resume_state"):
+        env.restore_resume_state(infos["env_state"])
 
 
 class InstrumentedEnv(VecEnv):

@@ -34,10 +34,15 @@ def cfg(overrides, *extra):
     return compose("run", list(overrides) + list(extra))
 
 
+# Every world ends its episode on the last step of each iteration (no random initial phases): a run
+# checkpointed there and resumed continues exactly as the uninterrupted run (TrackEnv.resume_state)
+ALIGNED = ["episode_length=4", "agent.init_at_random_ep_len=false"]
+
+
 @pytest.fixture(scope="module")
 def straight(overrides, tmp_path_factory):
     """reward=ours, 4 iterations in one go (also the reference of the resume test)."""
-    return train(cfg(overrides, "agent.max_iterations=4"), run_dir=tmp_path_factory.mktemp("straight"))
+    return train(cfg(overrides, "agent.max_iterations=4", *ALIGNED), run_dir=tmp_path_factory.mktemp("straight"))
 
 
 def test_presets_compose():
@@ -107,23 +112,53 @@ def test_two_iteration_runs_of_the_other_presets(overrides, reward, tmp_path):
     assert ("Episode_Reward/lift" in log) == (reward == "dense")
 
 
-def test_resume_continues_iterations_lr_and_normaliser(overrides, straight, tmp_path):
+def test_resume_continues_exactly_as_the_uninterrupted_run(overrides, straight, tmp_path, monkeypatch):
     # a run "killed" after 2 of its 4 iterations = a run configured for 2, then resumed to 4
-    half = train(cfg(overrides, "agent.max_iterations=2", "eval.steps=0"), run_dir=tmp_path)
+    half = train(cfg(overrides, "agent.max_iterations=2", "eval.steps=0", *ALIGNED), run_dir=tmp_path)
     lr_at_kill = half.learning_rate
     assert lr_at_kill != pytest.approx(1e-4)                       # the adaptive schedule moved it
-    resumed = train(compose("run", list(overrides) + ["agent.max_iterations=4", "resume=true"]), run_dir=tmp_path)
+    saved = torch.load(tmp_path / "model_1.pt", weights_only=False)["infos"]
+    from runners import runner as runner_mod
+    restored = {}
+    real = runner_mod.restore_rng_states
+
+    def spy(infos, device, env=None):   # the states as restore_rng_states leaves them
+        real(infos, device, env)
+        restored.update(torch=torch.get_rng_state(), env=env.gen.get_state())
+    monkeypatch.setattr(runner_mod, "restore_rng_states", spy)
+    resumed = train(compose("run", list(overrides) + ["agent.max_iterations=4", "resume=true", *ALIGNED]),
+                    run_dir=tmp_path)
+    assert torch.equal(restored["torch"], saved["torch_rng"]) and torch.equal(restored["env"], saved["env_state"]["gen"])
     assert resumed.resumed_from == 1 and resumed.iterations == straight.iterations == 4
     assert [r["iteration"] for r in resumed.curves] == [0, 1, 2, 3]
-    assert resumed.curves[2]["learning_rate"] != pytest.approx(1e-4 * 1.5 ** 0)  # started from the saved lr
     assert resumed.learning_rate == pytest.approx(straight.learning_rate, rel=1e-9)
-    a = torch.load(straight.run_dir / "model_3.pt", weights_only=False)["actor_state_dict"]
-    b = torch.load(tmp_path / "model_3.pt", weights_only=False)["actor_state_dict"]
-    assert a["obs_normalizer.count"] == b["obs_normalizer.count"] == 4 * 4 * 4
-    num = sum((a[k].float() - b[k].float()).norm() ** 2 for k in a if "weight" in k or "bias" in k) ** 0.5
-    den = sum(a[k].float().norm() ** 2 for k in a if "weight" in k or "bias" in k) ** 0.5
-    print(f"resume: relative actor weight difference straight vs 2+resume+2: {float(num / den):.2e}")
-    assert float(num / den) < 0.05
+    # the losses of the iterations after the resume, and the weights at the end, are the uninterrupted run's
+    for it in (2, 3):
+        a, b = straight.curves[it]["loss"], resumed.curves[it]["loss"]
+        assert a.keys() == b.keys() and a
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-6, abs=1e-9), (it, k, a[k], b[k])
+    for part in ("actor_state_dict", "critic_state_dict"):
+        a = torch.load(straight.run_dir / "model_3.pt", weights_only=False)[part]
+        b = torch.load(tmp_path / "model_3.pt", weights_only=False)[part]
+        assert a.keys() == b.keys()
+        for k in a:
+            assert torch.allclose(a[k].float(), b[k].float(), rtol=1e-6, atol=1e-7), (part, k)
+    assert a["obs_normalizer.count"] == 4 * 4 * 4
+
+
+def test_rng_states_mapped_to_a_device_are_restored_from_the_cpu():
+    # torch.load(map_location=<cuda>) moves the saved CPU byte tensors to the GPU: restoring must not
+    # care where they were mapped (a float copy stands in for the move here: same failure, any host)
+    from runners.runner import restore_rng_states
+    torch.manual_seed(123)
+    state = torch.get_rng_state()
+    want = torch.rand(3)
+    moved = {"torch_rng": state.to(torch.int64)}   # not a ByteTensor, as on another device
+    with pytest.raises(TypeError):
+        torch.set_rng_state(moved["torch_rng"])
+    restore_rng_states(moved, "cpu")
+    assert torch.equal(torch.rand(3), want)
 
 
 def test_time_budget_stops_cleanly_and_resume_finishes_the_run(overrides, tmp_path):
