@@ -1,6 +1,13 @@
-"""Π_h guidance of several predictor artifacts side by side (predictor/guidance.py).
+"""Π_h guidance of several predictor artifacts side by side (predictor/guidance.py, guidance_far.py).
 
     python benchmarks/predictor_guidance.py outputs/artifacts/predictor/*/predictor.mcap [--png out.png]
+    python benchmarks/predictor_guidance.py <predictor.mcap>... --far-only [--motion <human_motion.mcap>]
+
+The table from far starts (predictor/guidance_far.py: still / moving-away / robot-shaped histories
+0.15-0.5 m from the object) is printed for every artifact side by side with the goal's misses; an
+artifact written before that table existed gets it computed now from its model, on the validation
+scenes of its human_motion artifact (found in the cache by digest, or ``--motion``), with the
+``guidance_far`` settings of conf/predictor/paper.yaml.
 
 Reads the guidance table stage 2 stored in each artifact's ``/predictor/metrics`` (no recompute)
 and prints, per artifact, its training noise and, per robot-like history and horizon H, the
@@ -30,12 +37,66 @@ def load(path: str) -> tuple[str, dict, dict]:
     return name, m["eval"], tc
 
 
+def motion_of(path: str, given: str | None):
+    from trackrl_core.artifacts import Artifact
+
+    if given:
+        return given
+    want = Artifact(path).meta.upstream.get("human_motion")
+    for cand in sorted(Path(path).resolve().parents[2].glob("human_motion/*/human_motion.mcap")):
+        if Artifact(cand).digest == want:
+            return str(cand)
+    raise SystemExit(f"{path}: its human_motion artifact (digest {want}) is not in the cache next to it; "
+                     f"give it with --motion")
+
+
+def far_table(path: str, ev: dict, motion: str | None) -> dict:
+    """The artifact's far-start table, computed now from its model if it has none."""
+    if ev.get("guidance_far"):
+        return ev["guidance_far"]
+    from predictor.artifact import load_predictor
+    from predictor.data import load_motion
+    from predictor.guidance_far import far_guidance_eval
+    from trackrl_core.stage import compose, to_dict
+
+    cfg = to_dict(compose("predictor_train"))["predictor"]["eval"]["guidance_far"]
+    data = load_motion(motion_of(path, motion))
+    return far_guidance_eval(load_predictor(path), data, data.sequences(1), cfg)
+
+
+def print_far(rows: list[tuple[str, dict]]) -> None:
+    from predictor.guidance_far import far_guidance_gate
+
+    kinds = list(dict.fromkeys(k for _, g in rows for k in g.get("table", {})))
+    print("guidance from far starts: reach (fraction within the reach distance in the rollout) / end mm / cos")
+    print(f"   {'history':11s} {'m':>5s} " + "".join(f"{name[:26]:>28s}" for name, _ in rows))
+    for kind in kinds:
+        for d in dict.fromkeys(d for _, g in rows for d in g.get("table", {}).get(kind, {})):
+            cells = []
+            for _, g in rows:
+                c = g.get("table", {}).get(kind, {}).get(d)
+                cells.append(f"{c['reach']:>10.2f} / {c['end_mm']:6.0f} / {c['cos']:5.2f}" if c else f"{'-':>28s}")
+            print(f"   {kind:11s} {d:>5s} " + "".join(cells))
+    for name, g in rows:
+        misses = far_guidance_gate(g)
+        print(f"   goal (>= 0.8 at 0.15/0.3 m, >= 0.5 at 0.5 m) {name[:40]}: "
+              + ("met" if not misses else "missed: " + ", ".join(misses)))
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("artifacts", nargs="+")
     p.add_argument("--png", default=None)
+    p.add_argument("--far-only", action="store_true", help="only the table from far starts")
+    p.add_argument("--motion", default=None, help="human_motion.mcap for artifacts without a far-start table")
     args = p.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(1)
     rows = [load(a) for a in args.artifacts]
+    print_far([(name, far_table(path, ev, args.motion)) for path, (name, ev, _) in zip(args.artifacts, rows)])
+    if args.far_only:
+        return 0
     for name, ev, _ in rows:
         g = ev.get("guidance")
         print(f"== {name}")

@@ -120,6 +120,7 @@ def drift_errors(model: Predictor, data: MotionData, seqs: torch.Tensor, horizon
 
 def evaluate(model: Predictor, data: MotionData, ecfg: dict, window: int) -> dict:
     from predictor.guidance import guidance_eval
+    from predictor.guidance_far import far_guidance_eval
 
     val = data.sequences(1)
     if val.numel() == 0:
@@ -131,7 +132,9 @@ def evaluate(model: Predictor, data: MotionData, ecfg: dict, window: int) -> dic
             "one_step_mm": one_step_errors(model, data, val, window, int(ecfg["batch_size"]), linear_w),
             "linear_ar_weights": None if linear_w is None else linear_w.tolist(),
             "drift_mm": drift_errors(model, data, val, list(ecfg["horizons"]), int(ecfg["stride"])),
-            **({"guidance": guidance_eval(model, data, val, guide)} if guide else {})}
+            **({"guidance": guidance_eval(model, data, val, guide)} if guide else {}),
+            **({"guidance_far": far_guidance_eval(model, data, val, ecfg["guidance_far"])}
+               if ecfg.get("guidance_far") else {})}
 
 
 def format_table(metrics: dict) -> str:
@@ -156,6 +159,10 @@ def format_table(metrics: dict) -> str:
         from predictor.guidance import format_guidance
 
         lines.append(format_guidance(metrics["guidance"]))
+    if metrics.get("guidance_far"):
+        from predictor.guidance_far import format_far_guidance
+
+        lines.append(format_far_guidance(metrics["guidance_far"]))
     return "\n".join(lines)
 
 

@@ -26,6 +26,7 @@ from trackrl_core import atomic, preempt
 from trackrl_core.errors import ConfigError, TrackrlError
 from predictor.data import (MotionData, augment, check_trainable, gather,
                                     normalization_stats, tile_windows)
+from predictor.lead_in import add_lead_ins
 from predictor.model import ModelConfig, Predictor, build_model
 
 
@@ -66,6 +67,8 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
         raise ConfigError(f"predictor.train.loss={tc['loss']!r}; expected mse or l1")
     ctx = int(pcfg["model"]["context"])
     train_seqs = check_trainable(data, ctx)
+    # lead-ins (predictor/lead_in.py): paths back to the clips from far, still, retreating starts
+    data, train_seqs = add_lead_ins(data, train_seqs, tc["lead_in"])
     val_seqs = data.sequences(1)
     torch.manual_seed(int(tc["seed"]))  # the initial weights
     model = make_model(pcfg, data, train_seqs).to(device)

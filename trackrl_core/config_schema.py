@@ -167,6 +167,7 @@ REWARD = [
 ]
 
 _M, _T, _E, _G = "predictor.model", "predictor.train", "predictor.eval", "predictor.eval.guidance"
+_L, _GF = "predictor.train.lead_in", "predictor.eval.guidance_far"
 PREDICTOR = [
     I(f"{_M}.context", 1), I(f"{_M}.layers", 1), I(f"{_M}.heads", 1), I(f"{_M}.hidden", 1),
     Pos(f"{_M}.mlp_ratio"), Is(f"{_M}.pointnet", 1, min_length=1), I(f"{_M}.max_objects", 1), I(f"{_M}.num_points", 1),
@@ -182,6 +183,13 @@ PREDICTOR = [
     Is(f"{_G}.horizons", 1, min_length=1), Fs(f"{_G}.offsets_mm", 0.0), Fs(f"{_G}.lags", 0.0, 1.0),
     I(f"{_G}.lift_steps", 1), Pos(f"{_G}.lift_mm"), Pos(f"{_G}.reach_mm"), Pos(f"{_G}.rise_mm"),
     B(f"{_G}.window"), I(f"{_G}.hold_steps", 0), I(f"{_G}.seed", 0),
+    I(f"{_L}.copies", 0), Fs(f"{_L}.distance_m", 0.0, length=2, ordered=True),
+    Is(f"{_L}.pause_steps", 0, length=2, ordered=True), F(f"{_L}.retreat_fraction", 0.0, 1.0),
+    Fs(f"{_L}.retreat_m", 0.0, length=2, ordered=True), Fs(f"{_L}.speed_mps", 0.0, length=2, ordered=True, lo_open=True),
+    Fs(f"{_L}.shape_noise_m", 0.0, length=2, ordered=True), Pos(f"{_L}.lift_mm"), I(f"{_L}.seed", 0),
+    Fs(f"{_GF}.distances_m", 0.0, min_length=1, lo_open=True), I(f"{_GF}.rollouts", 1), I(f"{_GF}.steps", 1),
+    Pos(f"{_GF}.reach_mm"), F(f"{_GF}.away_speed", 0.0), Rule(f"{_GF}.robot_shape", "list", length=5),
+    B(f"{_GF}.ablations"), I(f"{_GF}.seed", 0),
 ]
 
 PREPROCESS = [

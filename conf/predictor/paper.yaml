@@ -36,6 +36,16 @@ train:
   translate_xy: 0.05     # metres, uniform ± in the table plane
   bf16: true             # autocast on CUDA
   seed: 0
+  lead_in:               # predictor/lead_in.py: paths back to each clip from far, still, retreating, misshapen starts
+    copies: 4            # lead-ins per training clip (0: the clips alone)
+    distance_m: [0.1, 0.6]   # start: fingertip centroid this far from the goal object's centre
+    pause_steps: [0, 40]     # still this long first (and after a retreat)
+    retreat_fraction: 0.3    # of the lead-ins that first move further away
+    retreat_m: [0.05, 0.2]
+    speed_mps: [0.15, 0.5]   # mean speed of each move
+    shape_noise_m: [0.0, 0.08]   # per-fingertip noise on the start's hand shape, σ uniform in this range
+    lift_mm: 10.0        # joins the clip before its goal object rises this much
+    seed: 0
 eval:
   horizons: [5, 10, 20]  # closed-loop drift horizons (steps)
   stride: 2              # rollout start every this many steps of each validation sequence
@@ -51,4 +61,16 @@ eval:
     rise_mm: 20.0            # object rises at least this after the grasp: scored for "rise"
     window: false            # also score the released code's sliding window of L steps (recomputed)
     hold_steps: 300          # static hold after each clip: Π_h's drift past its training horizon
+    seed: 0
+  guidance_far:          # predictor/guidance_far.py: closed loop from far, still / retreating / robot-shaped starts
+    distances_m: [0.15, 0.3, 0.5]
+    rollouts: 64         # per (history kind, distance)
+    steps: 60            # closed-loop steps (3 s at 20 Hz)
+    reach_mm: 30.0       # closest fingertip this close to the goal's surface: reached
+    away_speed: 0.05     # m/s of the "away" histories
+    # the Allegro's fingertip map (conf/robot/allegro.yaml) in its home pose, offsets from the
+    # centroid, thumb..little (tests/test_guidance_far.py checks them against the env)
+    robot_shape: [[-0.1842, -0.0961, -0.1001], [0.046, -0.0249, 0.025], [0.046, 0.0186, 0.025],
+                  [0.046, 0.0403, 0.025], [0.046, 0.0621, 0.025]]
+    ablations: true      # also still starts without the object clouds / with label 0
     seed: 0
