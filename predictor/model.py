@@ -146,7 +146,11 @@ class Block(nn.Module):
 
     def finish(self, x: torch.Tensor, q, k, v, mask: torch.Tensor) -> torch.Tensor:
         """Residual attention over keys ``k``/``v`` (any length) then the MLP, for queries ``x``."""
-        a = F.scaled_dot_product_attention(q, k, v, attn_mask=mask.to(q.dtype))
+        return self.residual(x, F.scaled_dot_product_attention(q, k, v, attn_mask=mask.to(q.dtype)))
+
+    def residual(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        """The block after its attention: ``x`` [B, S, H] plus the projected heads ``a`` [B, heads, S, H/heads],
+        then the MLP (the fused decoder calls it after an attention of its own)."""
         b, _, s, _ = a.shape
         x = x + self.proj(a.transpose(1, 2).reshape(b, s, -1))
         return x + self.mlp(self.ln2(x))
