@@ -8,8 +8,9 @@ Used by ``runners/train.py`` (training), ``runners/play.py`` (watching a policy:
    ``artifact`` names, else the cache's for the run's ``source``/``preprocess``/``predictor`` groups,
    trained now with stage 1 if missing), loads Π_h once and hands the env the command that decodes it
    incrementally (:func:`pi_h_command`: an :class:`envs.commands.PredictedKeypoints` over a
-   :class:`predictor.IncrementalPredictor` for the env's worlds and object slots, with the
-   ``speed`` group's CUDA-graph / prefetch / label-check switches and ``profile``). Its digest
+   :class:`predictor.FusedDecoder`, or the ring decoder :class:`predictor.IncrementalPredictor` with
+   ``speed.pi_h_decoder=ring``, for the env's worlds and object slots, with the ``speed`` group's
+   CUDA-graph / compile / attention / prefetch / label-check switches and ``profile``). Its digest
    becomes the run's upstream.
 2. The env: ``TrackEnv`` reads its keys (conf/env.yaml's: task, robot, sim, reward, num_envs, device,
    seed, episode_length) from the run config itself, which composes conf/env.yaml; wrapped in
@@ -41,10 +42,11 @@ from trackrl_core.artifacts import Artifact
 from trackrl_core.errors import ConfigError
 from trackrl_core.objects import NUM_LABELS
 from predictor import SCHEMA_VERSION as PREDICTOR_SCHEMA_VERSION, STAGE as PREDICTOR_STAGE
-from predictor import IncrementalPredictor, load_predictor, predictor_artifact
+from predictor import FusedDecoder, IncrementalPredictor, load_predictor, predictor_artifact
 
 PI_H = "pi_h"   # the command of Π_h's prediction (reward.commands.pi_h; envs.rewards:track reads it)
 DTYPES = ("float32", "bfloat16")
+DECODERS = ("fused", "ring")   # speed.pi_h_decoder: predictor.FusedDecoder | predictor.IncrementalPredictor
 
 
 def needs_pi_h(reward: dict) -> bool:
@@ -94,7 +96,8 @@ def pi_h_command(c: dict, artifact: Artifact, model, device: str):
     """The factory ``f(env)`` of the Π_h command that ``TrackEnv(commands={"pi_h": f})`` builds: an
     incremental decoder of ``model`` for the env's worlds and object slots (streaming only those: the
     same function as padding to max_objects, fewer tokens) in ``reward.commands.pi_h.dtype`` (``auto``:
-    bfloat16 on CUDA, float32 on CPU), with the run's ``speed`` and ``profile`` switches."""
+    bfloat16 on CUDA, float32 on CPU), with the run's ``speed`` and ``profile`` switches
+    (``pi_h_graph: auto``: the CUDA graph on CUDA)."""
     from envs.commands import PredictedKeypoints
 
     dtype, speed = str(c["reward"]["commands"][PI_H]["dtype"]), c["speed"]
@@ -103,10 +106,20 @@ def pi_h_command(c: dict, artifact: Artifact, model, device: str):
     if dtype not in DTYPES:
         raise ConfigError(f"reward.commands.pi_h.dtype={dtype!r}; expected auto or one of {DTYPES}")
 
+    kind = str(speed.get("pi_h_decoder", "fused"))
+    if kind not in DECODERS:
+        raise ConfigError(f"speed.pi_h_decoder={kind!r}; expected one of {DECODERS}")
+    graph = speed.get("pi_h_graph", False)
+    graph = torch.device(device).type == "cuda" if graph == "auto" else bool(graph)
+
     def make(env) -> PredictedKeypoints:
-        decoder = IncrementalPredictor(model, env.num_envs, env.device, getattr(torch, dtype),
-                                       num_objects=int(env.object_clouds.shape[1]),
-                                       check_labels=bool(speed["per_step_checks"]), cuda_graph=bool(speed["pi_h_graph"]))
+        kw = dict(num_objects=int(env.object_clouds.shape[1]), check_labels=bool(speed["per_step_checks"]),
+                  cuda_graph=graph)
+        if kind == "fused":
+            decoder = FusedDecoder(model, env.num_envs, env.device, getattr(torch, dtype), **kw,
+                                   attention=str(speed.get("pi_h_attention", "sdpa")), compile=speed.get("pi_h_compile"))
+        else:
+            decoder = IncrementalPredictor(model, env.num_envs, env.device, getattr(torch, dtype), **kw)
         return PredictedKeypoints(env, decoder, source=str(artifact.path), prefetch=bool(speed["pi_h_prefetch"]),
                                   profile=bool(c["profile"]))
 
@@ -130,13 +143,14 @@ def pi_h_of(env):
     return manager.get_term(PI_H) if PI_H in manager else None
 
 
-def agent_config(c: dict) -> dict:
+def agent_config(c: dict, device: str | None = None) -> dict:
     """The agent group with a baseline preset's ``reward.algorithm`` merged over ``agent.algorithm``
-    (conf/reward/amp.yaml, dapg.yaml) and the ``speed`` group's PPO-update options."""
+    (conf/reward/amp.yaml, dapg.yaml) and the ``speed`` group's PPO-update options (their ``auto``
+    decided for ``device``, default the config's)."""
     agent = c["agent"]
     if c["reward"].get("algorithm"):
         agent = {**agent, "algorithm": {**agent["algorithm"], **c["reward"]["algorithm"]}}
-    return apply_speed(agent, c["speed"])
+    return apply_speed(agent, c["speed"], device or c.get("device", "cpu"))
 
 
 @dataclass
@@ -163,7 +177,7 @@ def build_stage3(c: dict, run_dir: Path, rank: RankInfo, device: str) -> Stage3:
         np.random.seed(seed)
         env = build_env({**c, "seed": seed}, device, predictor)
     pi_h = pi_h_of(env)
-    agent = agent_config(c)
+    agent = agent_config(c, device)
     per_step = bool(c["speed"]["per_step_checks"])
     nan_checks = bool(agent["check_for_nan"])
     # without per-step checks the env wrapper checks rsl-rl's NaN conditions once per rollout instead

@@ -7,7 +7,7 @@ import torch
 from trackrl_core.errors import ConfigError
 from predictor import FusedDecoder, IncrementalPredictor
 
-from tests.test_predictor_model import N, O, W, inputs, make
+from tests.test_predictor_model import N, O, inputs, make
 
 
 def stream(dec, kp, clouds, mask, label, resets):

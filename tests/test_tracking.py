@@ -13,7 +13,7 @@ from envs.commands import CommandManager, PredictedKeypoints
 from envs.rewards import track, tracking_error
 from runners.stage3 import pi_h_command
 from trackrl_core.errors import ArtifactError, ConfigError, TrackrlError
-from predictor import IncrementalPredictor
+from predictor import FusedDecoder, IncrementalPredictor
 from predictor.model import build_model
 
 torch.set_num_threads(1)
@@ -174,6 +174,20 @@ def test_the_assembly_picks_the_compute_dtype_and_bf16_stays_close():
     args = (env.keypoints, env.object_clouds, env.object_mask, env.goal_label)
     diff = (f32.step(*args) - b16.step(*args)).abs().max().item()
     assert 0 < diff < 5e-3, diff   # bf16 rounds (a difference exists) but stays within millimetres
+
+
+def test_the_assembly_decodes_with_the_fused_decoder_unless_told_the_ring():
+    speed = {"per_step_checks": False, "pi_h_graph": "auto", "pi_h_prefetch": False, "pi_h_decoder": "fused",
+             "pi_h_attention": "reduce", "pi_h_compile": None}
+    c = {"reward": {"commands": {"pi_h": {"dtype": "auto"}}}, "profile": False, "speed": speed}
+    art, env = SimpleNamespace(path="p.mcap"), StateEnv()
+    fused = pi_h_command(c, art, build_model(TINY), "cpu")(env).decoder
+    assert isinstance(fused, FusedDecoder) and fused.attention == "reduce" and fused.T == O + 1
+    assert not fused.cuda_graph   # auto: the graph on CUDA only
+    ring = pi_h_command({**c, "speed": {**speed, "pi_h_decoder": "ring"}}, art, build_model(TINY), "cpu")(env).decoder
+    assert isinstance(ring, IncrementalPredictor)
+    with pytest.raises(ConfigError, match="speed.pi_h_decoder='flash'"):
+        pi_h_command({**c, "speed": {**speed, "pi_h_decoder": "flash"}}, art, build_model(TINY), "cpu")
 
 
 def test_prefetch_and_cuda_graph_options_give_the_same_rewards_on_cpu():

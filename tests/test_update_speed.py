@@ -191,7 +191,7 @@ def test_the_critic_reuses_only_the_actors_encoding_of_the_same_unchanged_cloud(
 def test_speed_options_are_refused_with_one_line(tmp_path, monkeypatch):
     base = ["reward=dense", "num_envs=2", "agent.num_steps_per_env=2", "agent.max_iterations=1", "eval.steps=0",
             "device=cpu"]
-    with pytest.raises(ConfigError, match=r"speed.compile.*one of default, max-autotune-no-cudagraphs"):
+    with pytest.raises(ConfigError, match=r"speed.compile.*one of auto, default, max-autotune-no-cudagraphs"):
         train(compose("run", base + ["speed.compile=reduce-overhead"]), run_dir=tmp_path / "a")
 
     with pytest.raises(ConfigError, match=r"^speed.compile=default with agent.algorithm.use_mixed_precision=true "
@@ -218,3 +218,22 @@ def test_speed_options_do_not_keep_a_checkpoint_from_resuming():
     old = {**c, "speed": {k: c["speed"][k] for k in ("per_step_checks", "pi_h_graph", "pi_h_prefetch")}}
     assert comparable(fast) == comparable(c) == comparable(old)
     assert comparable(to_dict(compose("run", RUN + ["speed.share_pointnet=true"]))) != comparable(c)
+
+
+def test_auto_turns_the_update_options_on_for_cuda_only():
+    c = to_dict(compose("run", RUN))
+    assert {c["speed"][k] for k in ("fused_adam", "compile", "pool_first")} == {"auto"}   # the defaults
+    agent = c["agent"]
+    assert apply_speed(agent, c["speed"], "cpu") == apply_speed(
+        agent, {**c["speed"], "fused_adam": False, "compile": None, "pool_first": False}, "cpu") == agent
+    fast = apply_speed(agent, c["speed"], "cuda:0")
+    assert fast["algorithm"]["fused_optimizer"] is True and fast["torch_compile_mode"] == "default"
+    assert fast["actor"]["pool_first"] is True and fast["critic"]["pool_first"] is True
+    # auto keeps off what would change the function or be refused: the pool first of a non-monotone
+    # activation, and so the compile of the bf16 update without it
+    gelu = {**agent, "actor": {**agent["actor"], "activation": "gelu"},
+            "algorithm": {**agent["algorithm"], "use_mixed_precision": True}}
+    slow = apply_speed(gelu, c["speed"], "cuda")
+    assert "pool_first" not in slow["actor"] and "torch_compile_mode" not in slow
+    assert slow["algorithm"]["fused_optimizer"] is True
+    assert apply_speed(gelu, {**c["speed"], "pool_first": False, "compile": "default"}, "cuda")["torch_compile_mode"] == "default"

@@ -201,9 +201,11 @@ SOURCE = [
     Fs(f"{_GEN}.noise_mm", 0.0, length=2, **OPT), I(f"{_GEN}.label_cameras", 1, **OPT),
 ]
 
-SPEED = [B("speed.per_step_checks"), B("speed.pi_h_graph"), B("speed.pi_h_prefetch"), B("speed.fused_adam"),
-         C("speed.compile", "default", "max-autotune-no-cudagraphs", null=True), B("speed.pool_first"),
-         B("speed.share_pointnet")]
+SPEED = [B("speed.per_step_checks"), C("speed.pi_h_decoder", "fused", "ring"), C("speed.pi_h_graph", "auto", True, False),
+         C("speed.pi_h_attention", "sdpa", "reduce"),
+         C("speed.pi_h_compile", "default", "max-autotune-no-cudagraphs", null=True), B("speed.pi_h_prefetch"),
+         C("speed.fused_adam", "auto", True, False), C("speed.compile", "auto", "default", "max-autotune-no-cudagraphs", null=True),
+         C("speed.pool_first", "auto", True, False), B("speed.share_pointnet")]
 RENDER = [I("render.width", 16), I("render.height", 16), I("render.world", 0), I("render.tensorboard_width", 16)]
 
 PLAY = [  # conf/play.yaml's own keys (trackrl.play)
