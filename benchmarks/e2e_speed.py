@@ -3,7 +3,7 @@ side by side in one process on one device.
 
     python benchmarks/e2e_speed.py --device cuda --num-envs 16384 --predictor random-paper scale=gpu
     python benchmarks/e2e_speed.py --device cpu --num-envs 8 --iterations 1 --predictor random-tiny \\
-        --variants baseline,graph+prefetch agent.num_steps_per_env=4
+        --variants before,default agent.num_steps_per_env=4
 
 Each variant builds the pieces of ``runners.train`` (``runners.stage3.build_stage3``: TrackEnv with
 its Π_h command, InstrumentedEnv, rsl-rl runner) and runs ``runner.learn``: ``--warmup`` iterations (kernel
@@ -240,9 +240,11 @@ def run_variant(name: str, base: list[str], args, run_dir: Path, graph_check: bo
         "pi_h_graphed": bool(b.pi_h is not None and b.pi_h.decoder.graphed),
         "sync_sites": debug, "profile": state["profile"],
     }
+    if b.pi_h is not None:
+        result["pi_h_decoder"] = type(b.pi_h.decoder).__name__
     if graph_check and b.pi_h is not None and b.pi_h.decoder.cuda_graph:
         result["graph_check"] = check_pi_h_graph(str(b.predictor.path), b.env.num_envs,
-                                                 int(b.env.object_clouds.shape[1]), device)
+                                                 int(b.env.object_clouds.shape[1]), device, c["speed"])
     close = getattr(b.env, "close", None)
     if callable(close):
         close()
@@ -258,16 +260,23 @@ def update_setup(alg) -> dict:
             "shared_pointnet": getattr(alg._raw_critic, "encoders", 0) is getattr(alg._raw_actor, "encoders", 1)}
 
 
-def check_pi_h_graph(artifact: str, num_envs: int, num_objects: int, device: str) -> dict:
-    """Eager vs CUDA-graph decoder on the same random stream (with a partial reset): max |diff| (m)."""
-    from predictor import IncrementalPredictor, load_predictor
+def check_pi_h_graph(artifact: str, num_envs: int, num_objects: int, device: str, speed: dict | None = None) -> dict:
+    """Eager vs CUDA-graph decoder (of the variant's ``speed.pi_h_decoder``, attention and compile) on the
+    same random stream (with a partial reset): max |diff| (m)."""
+    from predictor import FusedDecoder, IncrementalPredictor, load_predictor
 
+    speed = speed or {}
     model = load_predictor(artifact, device)
     n, p, L = min(num_envs, 2048), model.cfg.num_points, model.cfg.context
+    if speed.get("pi_h_decoder", "ring") == "fused":
+        make = lambda dtype, **kw: FusedDecoder(model, n, device, dtype, num_objects=num_objects, attention=str(
+            speed.get("pi_h_attention", "sdpa")), compile=speed.get("pi_h_compile"), **kw)
+    else:
+        make = lambda dtype, **kw: IncrementalPredictor(model, n, device, dtype, num_objects=num_objects, **kw)
     out = {}
     for dtype in (torch.float32, torch.bfloat16):
-        eager = IncrementalPredictor(model, n, device, dtype, num_objects=num_objects)
-        graph = IncrementalPredictor(model, n, device, dtype, num_objects=num_objects, cuda_graph=True)
+        eager = make(dtype)
+        graph = make(dtype, cuda_graph=True)
         g = torch.Generator(device=device).manual_seed(0)
         label = torch.randint(1, 22, (n,), device=device, generator=g)
         diff = 0.0
@@ -291,7 +300,8 @@ def fmt_rate(x: float) -> str:
 
 def print_variant(r: dict) -> None:
     print(f"\n== {r['variant']}  ({' '.join(r['overrides']) or 'config as is'})  build {r['build_s']:.0f} s, "
-          f"{r['epochs']} epochs x {r['num_mini_batches']} minibatches, Π_h graphed: {r['pi_h_graphed']}, "
+          f"{r['epochs']} epochs x {r['num_mini_batches']} minibatches, Π_h {r.get('pi_h_decoder', '-')} graphed: "
+          f"{r['pi_h_graphed']}, "
           f"update: {', '.join(k for k, v in r['update'].items() if v is True) or 'plain'}")
     print(f"   end to end (no timers): {r['iteration_s']:.3f} s/iteration = {fmt_rate(r['agent_steps_per_s'])} "
           f"agent steps/s; with timers {r['timed_iteration_s']:.3f} s")
