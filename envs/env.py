@@ -173,6 +173,7 @@ class TrackEnv(VecEnv):
         self.xmat, self.geom_xpos, self.site_xpos = t(d.xmat), t(d.geom_xpos), t(d.site_xpos)
         self._nefc, self._nacon = t(d.nefc), t(d.nacon)
         self._con_world = t(d.contact.worldid)
+        self._con_slot = torch.arange(self._con_world.shape[0], device=self.device)   # the contact pool's slots
         self._reset_mask_t = t(self._reset_mask)
 
     def _launch(self, graph, fallback) -> None:
@@ -362,15 +363,14 @@ class TrackEnv(VecEnv):
         """Per-step means over all worlds (``Metrics/*``): what a learning curve shows before any
         episode succeeds — how close the hand gets (closest rewarded fingertip to the target, m)."""
         t = self.task
-        closest = t.fingertip_dist[:, self.keypoint_rewarded].min(dim=-1).values
+        closest = t.fingertip_dist.index_select(1, self.keypoint_rewarded_ids).min(dim=-1).values   # no mask sync
         return {"Metrics/closest_fingertip_m": closest.mean(), "Metrics/lifted": t.lifted.float().mean()}
 
     def _bad_worlds(self) -> torch.Tensor:
         finite = torch.isfinite(self.qpos).all(1) & torch.isfinite(self.qvel).all(1)
         over = self._nefc > self.njmax
         # contacts share one pool of nconmax*N: on overflow, blame the worlds over their share
-        idx = torch.arange(self._con_world.shape[0], device=self.device)
-        used = (idx < self._nacon[0]).float()
+        used = (self._con_slot < self._nacon[0]).float()
         counts = torch.zeros(self.num_envs, device=self.device).scatter_add_(
             0, self._con_world.long().clamp(0, self.num_envs - 1), used)
         over |= (self._nacon[0] > self._con_world.shape[0]) & (counts >= self.nconmax)

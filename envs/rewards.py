@@ -198,7 +198,7 @@ class RewardManager:
         total = torch.zeros(self.env.num_envs, device=self.env.device)
         for i, term in enumerate(self.reward_terms):
             v = term(self.env) * (term.weight * self.scale)
-            v = torch.where(valid & torch.isfinite(v), v, torch.zeros_like(v))
+            v = torch.where(valid & torch.isfinite(v), v, 0.0)
             self.last_values[i] = v
             total += v
         self.episode_sums += self.last_values
