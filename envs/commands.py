@@ -13,8 +13,8 @@ A handed command is a factory ``f(env) -> term``; a term has ``command`` (the te
 observation, :func:`envs.observations.critic_state`) and ``log`` (merged into ``extras["log"]``).
 
 :class:`PredictedKeypoints` — Π_h's prediction of the next fingertips, from the incremental decoder of
-the stage-2 predictor (``predictor.IncrementalPredictor``, built by the stage-3 assembly and
-duck-typed here: ``meta``, ``num_envs``, ``reset(env_ids)``, ``step(keypoints, clouds, object_mask,
+the stage-2 predictor (``predictor.FusedDecoder``, or ``predictor.IncrementalPredictor`` with
+``speed.pi_h_decoder=ring``; built by the stage-3 assembly and duck-typed here: ``meta``, ``num_envs``, ``reset(env_ids)``, ``step(keypoints, clouds, object_mask,
 label) -> [N, 5, 3]``, one token per control step, per-world KV cache).
 
 Time indexing (why the command keeps a copy of the previous state). The reward of the step t -> t+1 is
@@ -45,7 +45,8 @@ by the time ``prefetch`` is called, and ``prefetch`` only still starts one for a
 observations were not built after its last step (it no longer overlaps the physics in training).
 
 Speed (``speed`` config group, measured by ``benchmarks/e2e_speed.py``): the decoder's own
-``cuda_graph`` (``speed.pi_h_graph``) and ``check_labels`` (``speed.per_step_checks``); here
+``cuda_graph`` (``speed.pi_h_graph``, on CUDA by default), attention and compile (``speed.pi_h_attention``,
+``speed.pi_h_compile``) and ``check_labels`` (``speed.per_step_checks``); here
 ``prefetch`` (``speed.pi_h_prefetch``) starts the prediction on a side CUDA stream at the start of
 ``env.step``, so that it overlaps the physics (on CPU it computes it at once). Between the prefetch and
 the reward nothing can touch the kept state (resets come after the reward). The kept state lives in

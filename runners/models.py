@@ -16,7 +16,7 @@ Observation layout (the env's stage boundary, ``envs/env.py``):
   (order-invariant), giving O x ``pointnet_dims[-1]`` features concatenated after the 1-D latent.
   Point clouds are not normalised (they are metres in the world frame, O(1) already).
 
-Speed options (``conf/speed``, off by default). ``pool_first``: the last point layer's activation is
+Speed options (``conf/speed``; ``pool_first`` on by default for CUDA). ``pool_first``: the last point layer's activation is
 applied after the max-pool instead of before — for a non-decreasing activation max(f(y)) = f(max(y)),
 in floating point too (rounding is monotone), so the forward is the same while the activation and its
 backward run on [N, O, F] instead of [N, O, P, F]; the gradients differ only where points tie after the

@@ -27,7 +27,8 @@ clips and steps). ``bounds_loss_coef > 0`` adds the released code's bounds loss 
 the means inside the action box the env clips to. ``DAPGPPO`` adds its behaviour-cloning term.
 Each extra loss is reported in the update's loss dict under its name.
 
-Speed options (``conf/speed``, set by :func:`runners.speed.apply_speed`; none is on by default).
+Speed options (``conf/speed``, set by :func:`runners.speed.apply_speed`; fused Adam, compile and the
+pool-first PointNet are ``auto``: on for CUDA, off on the CPU; share_pointnet is off).
 ``fused_optimizer``: the optimiser rebuilt with ``fused=True`` (one kernel per step for all
 parameters instead of a multi-tensor loop; same update up to float rounding). ``share_pointnet``: the
 critic uses the actor's PointNet (:meth:`runners.models.PointNetMLPModel.share_encoders`; a different
