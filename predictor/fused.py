@@ -30,7 +30,9 @@ for one control step of many worlds at once, where every piece of work per step 
   compiled function's input could become a copy of the whole cache).
 * **CUDA graph** (``cuda_graph=True``, CUDA only; eager elsewhere): after two eager warm-up steps
   (cuBLAS handles, compilation) the whole step is captured once; inputs are copied into static
-  buffers, the output is cloned out of the graph's buffer.
+  buffers (from the first step on, compiled or graphed), the output is cloned out of the graph's
+  buffer. The step runs outside inference mode whatever the caller's mode (it writes only its own
+  state), so a compiled piece never meets other tensors than those it was compiled for.
 
 ``num_objects`` streams only the task's object slots (as in the ring decoder). Weights and caches in
 ``dtype`` (bfloat16 on CUDA in the RL loop), normalisation and the output in float32.
@@ -101,14 +103,8 @@ class FusedDecoder:
         self.T = self.O + 1
         self.S = self.L * self.T                                   # keys in the band
         n, dev, hd = self.num_envs, self.device, c.hidden // c.heads
-        self.k = torch.zeros(c.layers, n, c.heads, self.S, hd, dtype=dtype, device=dev)
-        self.v = torch.zeros_like(self.k)
-        self.valid = torch.zeros(n, self.S, dtype=torch.bool, device=dev)
-        self.t = torch.zeros(n, dtype=torch.long, device=dev)      # steps since the world's reset
-        self.head = torch.zeros((), dtype=torch.long, device=dev)  # ring slot the next step writes
-        self._tok = torch.arange(self.T, device=dev)
-        self._key = torch.arange(self.S, device=dev)
-        self._key_slot = self._key // self.T                       # ring slot of every key
+        with torch.inference_mode(False):   # normal tensors (written in place outside inference mode)
+            self._alloc(c.layers, n, c.heads, hd, dtype, dev)
         self._relative = c.position == "relative"
         fns = {"embed": _embed, "qkv": _qkv, "out": _out_sdpa if attention == "sdpa" else _out_reduce,
                "readout": _readout}
@@ -119,12 +115,26 @@ class FusedDecoder:
         self.graphed = False
         self._graph, self._warm, self._static, self._static_out = None, 0, None, None
 
+    def _alloc(self, layers: int, n: int, heads: int, hd: int, dtype: torch.dtype, dev: torch.device) -> None:
+        self.k = torch.zeros(layers, n, heads, self.S, hd, dtype=dtype, device=dev)
+        self.v = torch.zeros_like(self.k)
+        self.valid = torch.zeros(n, self.S, dtype=torch.bool, device=dev)
+        self.t = torch.zeros(n, dtype=torch.long, device=dev)      # steps since the world's reset
+        self.head = torch.zeros((), dtype=torch.long, device=dev)  # ring slot the next step writes
+        self._tok = torch.arange(self.T, device=dev)
+        self._key = torch.arange(self.S, device=dev)
+        self._key_slot = self._key // self.T                       # ring slot of every key
+
     @property
     def meta(self) -> dict:
         return self.model.meta
 
     def reset(self, env_ids: torch.Tensor | None = None) -> None:
         """Forget the history of ``env_ids`` (LongTensor of indices or BoolTensor mask; None = all)."""
+        with torch.inference_mode(False):   # the state is written in place: normal tensors, outside it
+            self._reset(env_ids)
+
+    def _reset(self, env_ids) -> None:
         if env_ids is None:
             self.valid.zero_()
             self.t.zero_()
@@ -155,22 +165,28 @@ class FusedDecoder:
             m.check_label(label)
         clouds, object_mask = m.pad_objects(clouds.float(), object_mask.bool(), self.O)
         args = (keypoints.float(), clouds, object_mask, label)
-        if not self.cuda_graph:
-            return self._step(*args)
-        if self._graph is None and self._warm < 2:   # warm-up (cuBLAS handles, allocator, compile): real steps
-            self._warm += 1
-            return self._step(*args)
-        if self._graph is None:
-            with torch.inference_mode(False):   # normal tensors: copied into inside or outside inference mode
+        # The step always runs outside inference mode (the caller may or may not be in it) and, compiled or
+        # graphed, on the same input buffers: the compiled functions' guards then see the same kind of
+        # tensors on every call, so nothing recompiles (least of all inside the graph's capture).
+        with torch.inference_mode(False):
+            if self._static is None and (self.cuda_graph or self.compile_mode is not None):
                 self._static = [x.clone() for x in args]
-            self._graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(self._graph):   # records only: the replay below runs the step
-                self._static_out = self._step(*self._static)
-            self.graphed = True
-        for buf, x in zip(self._static, args):
-            buf.copy_(x)
-        self._graph.replay()
-        return self._static_out.clone()   # the next replay overwrites the graph's output buffer
+            if self._static is not None:
+                for buf, x in zip(self._static, args):
+                    buf.copy_(x)
+                args = self._static
+            if not self.cuda_graph:
+                return self._step(*args)
+            if self._graph is None and self._warm < 2:   # warm-up (cuBLAS handles, allocator, compile): real steps
+                self._warm += 1
+                return self._step(*args)
+            if self._graph is None:
+                self._graph = torch.cuda.CUDAGraph()
+                with torch.cuda.graph(self._graph):   # records only: the replay below runs the step
+                    self._static_out = self._step(*args)
+                self.graphed = True
+            self._graph.replay()
+            return self._static_out.clone()   # the next replay overwrites the graph's output buffer
 
     def _mask(self, ring: torch.Tensor):
         """What the attention of this step takes: (sdpa) its mask, (reduce) (allowed [N,T,S], bias [h,S])."""

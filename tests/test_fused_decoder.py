@@ -67,10 +67,22 @@ def test_the_compiled_step_is_the_same_function(monkeypatch):
     m = make()
     kp, clouds, mask, label = inputs()
     eager = stream(FusedDecoder(m, N, "cpu", num_objects=O), kp[:, :12], clouds[:, :12], mask[:, :12], label, RESETS)
+    from torch._dynamo.utils import counters
+
     for attention in ("sdpa", "reduce"):
+        torch._dynamo.reset()
+        counters.clear()
         dec = FusedDecoder(m, N, "cpu", num_objects=O, attention=attention, compile="default")
-        out = stream(dec, kp[:, :12], clouds[:, :12], mask[:, :12], label, RESETS)
-        assert (out - eager).abs().max() < 1e-5, attention
+        outs = []
+        for t in range(12):   # called inside and outside inference mode, as the RL loop's callers do
+            if t in RESETS:
+                dec.reset(RESETS[t])
+            with torch.inference_mode(t % 3 == 1):
+                outs.append(dec.step(kp[:, t], clouds[:, t].clone(), mask[:, t], label))
+        assert (torch.stack(outs, 1) - eager).abs().max() < 1e-5, attention
+        # embedding, q/k/v (all layers), attention + MLP (the others; the last layer's single query), readout:
+        # compiled once each, never again whatever the caller's mode
+        assert counters["stats"]["unique_graphs"] == 5 and not counters["graph_break"], dict(counters["stats"])
     torch._dynamo.reset()
 
 
