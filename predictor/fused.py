@@ -31,8 +31,9 @@ for one control step of many worlds at once, where every piece of work per step 
 * **CUDA graph** (``cuda_graph=True``, CUDA only; eager elsewhere): after two eager warm-up steps
   (cuBLAS handles, compilation) the whole step is captured once; inputs are copied into static
   buffers (from the first step on, compiled or graphed), the output is cloned out of the graph's
-  buffer. The step runs outside inference mode whatever the caller's mode (it writes only its own
-  state), so a compiled piece never meets other tensors than those it was compiled for.
+  buffer. Compiled or graphed, the step runs outside inference mode whatever the caller's mode (it
+  writes only its own state), so a compiled piece never meets other tensors than those it was
+  compiled for.
 
 ``num_objects`` streams only the task's object slots (as in the ring decoder). Weights and caches in
 ``dtype`` (bfloat16 on CUDA in the RL loop), normalisation and the output in float32.
@@ -40,6 +41,7 @@ for one control step of many worlds at once, where every piece of work per step 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 
 import torch
@@ -165,11 +167,13 @@ class FusedDecoder:
             m.check_label(label)
         clouds, object_mask = m.pad_objects(clouds.float(), object_mask.bool(), self.O)
         args = (keypoints.float(), clouds, object_mask, label)
-        # The step always runs outside inference mode (the caller may or may not be in it) and, compiled or
-        # graphed, on the same input buffers: the compiled functions' guards then see the same kind of
-        # tensors on every call, so nothing recompiles (least of all inside the graph's capture).
-        with torch.inference_mode(False):
-            if self._static is None and (self.cuda_graph or self.compile_mode is not None):
+        # Compiled or graphed, the step runs outside inference mode (the caller may or may not be in it) on
+        # the same input buffers: the compiled functions' guards then see the same kind of tensors on every
+        # call, so nothing recompiles (least of all inside the graph's capture). Eager, it runs in the
+        # caller's mode, as the ring decoder does (the same kernels: the same floats).
+        fixed = self.cuda_graph or self.compile_mode is not None
+        with torch.inference_mode(False) if fixed else contextlib.nullcontext():
+            if self._static is None and fixed:
                 self._static = [x.clone() for x in args]
             if self._static is not None:
                 for buf, x in zip(self._static, args):
