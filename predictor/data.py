@@ -58,6 +58,9 @@ class MotionData:
     fps: float
     source: str
     seq_target: torch.Tensor | None = None   # [S] object slot of the goal (grasped) object
+    # [T, 5, 3] the next-step label of every frame where it is not the next frame (lead-ins'
+    # corrective targets, predictor/lead_in.py); None: the next frame everywhere
+    next_fingertips: torch.Tensor | None = None
 
     @property
     def lengths(self) -> torch.Tensor:
@@ -69,7 +72,8 @@ class MotionData:
     def to(self, device) -> "MotionData":
         return replace(self, **{k: getattr(self, k).to(device) for k in
                                 ("fingertips", "object_pos", "object_quat", "seq_start", "seq_rows",
-                                 "seq_goal", "seq_split", "points") + (("seq_target",) if self.seq_target is not None else ())})
+                                 "seq_goal", "seq_split", "points", "seq_target", "next_fingertips")
+                                if getattr(self, k) is not None})
 
 
 def open_motion(path_or_artifact) -> Artifact:
@@ -191,7 +195,8 @@ def gather(data: MotionData, windows: torch.Tensor, window: int, receptive: int)
     rows = data.seq_rows[seq]
     score = (pos + 1 < n) & ((start == 0)[:, None] | (i >= receptive - 1)[None])
     return Batch(
-        kp=data.fingertips[frame], target=data.fingertips[base + torch.minimum(pos + 1, n - 1)],
+        kp=data.fingertips[frame], target=data.fingertips[base + torch.minimum(pos + 1, n - 1)]
+        if data.next_fingertips is None else data.next_fingertips[frame],
         prev=data.fingertips[base + (pos - 1).clamp(0, None).minimum(n - 1)], clouds=clouds_at(data, frame, rows),
         obj_mask=(rows >= 0)[:, None].expand(-1, window, -1).clone(), label=data.seq_goal[seq],
         timestep=pos, score=score, has_prev=(pos >= 1) & (pos + 1 < n),

@@ -53,6 +53,14 @@ def test_lead_ins_start_far_pause_and_join_their_clip(motion, pcfg):
         assert float(f[0, :, 2].min()) >= 0.02 - 1e-6                      # it starts above the table
         assert bool((f[:k, :, 2] >= torch.clamp(f[k - 1, :, 2], max=0.02) - 1e-6).all())   # and stays there
         assert int(out.seq_goal[s]) == int(motion.seq_goal[src])
+        # labels: never "more of the same" on a still or retreating frame, the way to the join instead
+        lab, join = out.next_fingertips[a:b], f[k - 1]
+        for t in range(k - 1):
+            to_join = (join - f[t]).mean(0)
+            if float(to_join.norm()) > 1e-3:
+                step = (lab[t] - f[t]).mean(0)
+                assert float((step @ to_join) / (step.norm() * to_join.norm())) > 0.99
+        assert torch.allclose(lab[k - 1:b - a - 1], f[k:])                  # on the clip: the next frame
     lo, hi = cfg["distance_m"]
     assert lo - 0.05 <= min(dist) and max(dist) <= hi + 0.05 and np.std(dist) > 0.05
     p_lo, p_hi = cfg["pause_steps"]

@@ -10,7 +10,7 @@ model:
   mlp_ratio: 2
   pointnet: [32, 64]
 train:
-  epochs: 60
+  epochs: 20             # x 5 the clips with the lead-ins (paper.yaml train.lead_in): 2440 steps
   checkpoint_every: 5
   batch_size: 32
   window: 32             # >= receptive field 2*(8-1)+1 = 15
