@@ -86,8 +86,9 @@ def is_writer(info: RankInfo) -> bool:
 
 
 def rank_seed(seed: int, info: RankInfo) -> int:
-    """The env/torch/numpy seed of this rank: different worlds per rank, rank 0 unchanged."""
-    return int(seed) + RANK_SEED_STRIDE * info.rank
+    """The env/torch/numpy seed of this rank: different worlds per rank, rank 0 unchanged (wrapped into
+    numpy's 32-bit range: a seed near 2**32 - 1 on rank 7 is still one)."""
+    return (int(seed) + RANK_SEED_STRIDE * info.rank) % 2**32
 
 
 @contextlib.contextmanager

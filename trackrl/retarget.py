@@ -18,12 +18,14 @@ from trackrl_core.stage import CONF_DIR, setup_torch, user_errors
 @hydra.main(config_path=str(CONF_DIR), config_name="retarget", version_base="1.3")
 def hydra_main(cfg) -> None:
     from trackrl_core.config_schema import RETARGET_COMMAND
+    from trackrl_core.devices import resolve_device
     from trackrl_core.validation import validate
 
     with user_errors():
         validate(cfg, RETARGET_COMMAND)   # every value typed and in range before stage 1 or the IK runs
-        setup_torch(str(cfg["device"]))
-        art = retargeted_artifact(cfg)
+        device = resolve_device(str(cfg["device"]))   # device=cuda without CUDA: one line, not a traceback
+        setup_torch(device)
+        art = retargeted_artifact(cfg, device=device)
         s = summary(art)
         print(f"[trackrl] {art.path}\n[trackrl] {s['robot']}: {s['sequences']} sequences, {s['frames']} frames, "
               f"fingertip error mean {s['error_mm']['mean']:.1f} mm / p95 {s['error_mm']['p95']:.1f} mm")
@@ -36,7 +38,7 @@ def main() -> None:
     from trackrl_core.stage import check_internal_choices
 
     with user_errors():
-        check_internal_choices(sys.argv[1:])
+        check_internal_choices(sys.argv[1:], "retarget")
     from trackrl_core.preempt import exit_quietly
 
     with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)

@@ -94,6 +94,12 @@ def M(path, **kw) -> Rule:
 
 
 OPT = {"required": False}
+# numpy's and warp's seeds are 32-bit: a larger one passes torch and fails later with a traceback
+SEED_MAX = 2**32 - 1
+
+
+def Seed(path, **kw) -> Rule:
+    return Rule(path, "int", 0, SEED_MAX, **kw)
 
 
 def shared(where: str, *rules: Rule) -> tuple[Rule, ...]:
@@ -104,7 +110,7 @@ def shared(where: str, *rules: Rule) -> tuple[Rule, ...]:
 
 
 RUN = [  # conf/run.yaml's own keys (stage 3)
-    S("device"), I("seed", 0), I("num_envs", 1), I("episode_length", 1), C("resume", "auto", True, False),
+    S("device"), Seed("seed"), I("num_envs", 1), I("episode_length", 1), C("resume", "auto", True, False),
     B("profile"), I("eval.steps", 0), I("eval.worlds", 1), B("video"), I("video_interval", 1),
     I("video_length", 1), B("force"), B("progress"),
 ]
@@ -177,24 +183,24 @@ PREDICTOR = [
     F(f"{_T}.weight_decay", 0.0), I(f"{_T}.warmup_steps", 0), F(f"{_T}.min_lr_ratio", 0.0, 1.0),
     Pos(f"{_T}.grad_clip"), C(f"{_T}.loss", "mse", "l1"), F(f"{_T}.input_noise", 0.0),
     F(f"{_T}.cloud_noise", 0.0), I(f"{_T}.random_distractors", 0), I(f"{_T}.object_subsample", 0, null=True),
-    F(f"{_T}.rotate_z", 0.0), F(f"{_T}.translate_xy", 0.0), B(f"{_T}.bf16"), I(f"{_T}.seed", 0),
+    F(f"{_T}.rotate_z", 0.0), F(f"{_T}.translate_xy", 0.0), B(f"{_T}.bf16"), Seed(f"{_T}.seed"),
     Is(f"{_E}.horizons", 1, min_length=1), I(f"{_E}.stride", 1), I(f"{_E}.batch_size", 1), I(f"{_E}.viz_sequences", 0),
     Is(f"{_G}.horizons", 1, min_length=1), Fs(f"{_G}.offsets_mm", 0.0), Fs(f"{_G}.lags", 0.0, 1.0),
     I(f"{_G}.lift_steps", 1), Pos(f"{_G}.lift_mm"), Pos(f"{_G}.reach_mm"), Pos(f"{_G}.rise_mm"),
-    B(f"{_G}.window"), I(f"{_G}.hold_steps", 0), I(f"{_G}.seed", 0),
+    B(f"{_G}.window"), I(f"{_G}.hold_steps", 0), Seed(f"{_G}.seed"),
 ]
 
 PREPROCESS = [
     Pos("preprocess.fps", null=True), I("preprocess.max_gap", 0), C("preprocess.long_gap", "split", "skip"),
-    I("preprocess.min_frames", 2), C("preprocess.left_hand", "mirror", "skip"), I("preprocess.points_seed", 0),
+    I("preprocess.min_frames", 2), C("preprocess.left_hand", "mirror", "skip"), Seed("preprocess.points_seed"),
     I("preprocess.viz_sequences", 0), C("preprocess.split.by", "subject", "sequence"),
-    F("preprocess.split.val_fraction", 0.0, 1.0, hi_open=True), I("preprocess.split.seed", 0),
+    F("preprocess.split.val_fraction", 0.0, 1.0, hi_open=True), Seed("preprocess.split.seed"),
 ]
 
 _GEN = "source.generator"
 SOURCE = [
     C("source.name", "synthetic", "dexycb"), S("source.root", null=True), Pos("source.fps"),
-    I(f"{_GEN}.seed", 0, **OPT), I(f"{_GEN}.num_sequences", 1, **OPT), I(f"{_GEN}.num_subjects", 1, **OPT),
+    Seed(f"{_GEN}.seed", **OPT), I(f"{_GEN}.num_sequences", 1, **OPT), I(f"{_GEN}.num_subjects", 1, **OPT),
     Is(f"{_GEN}.object_ids", 1, 21, null=True, min_length=1, **OPT), I(f"{_GEN}.max_distractors", 0, 3, **OPT),
     F(f"{_GEN}.left_fraction", 0.0, 1.0, **OPT), F(f"{_GEN}.flipped_tag_fraction", 0.0, 1.0, **OPT),
     F(f"{_GEN}.gap_probability", 0.0, 1.0, **OPT), F(f"{_GEN}.long_gap_probability", 0.0, 1.0, **OPT),
@@ -208,7 +214,7 @@ RENDER = [I("render.width", 16), I("render.height", 16), I("render.world", 0), I
 
 PLAY = [  # conf/play.yaml's own keys (trackrl.play)
     S("run", null=True), S("checkpoint", null=True), S("out", null=True), I("num_envs", 1), I("worlds", 1),
-    F("world_spacing", 0.0), I("steps", 1), B("video"), B("viewer"), S("device"), I("seed", 0),
+    F("world_spacing", 0.0), I("steps", 1), B("video"), B("viewer"), S("device"), Seed("seed"),
 ]
 RETARGET = [S("device"), B("force"), B("strict")]          # conf/retarget.yaml's own keys (trackrl.retarget)
 IK = [I("ik.iterations", 1), Pos("ik.lr"), F("ik.palm_weight", 0.0), F("ik.smooth_weight", 0.0),

@@ -44,13 +44,13 @@ import torch
 from envs import pregrasp
 from envs.observations import quat_rotate
 from envs.tasks import scene
-from trackrl_core.config_schema import OPT, C, F, Fs, I, M, Pos, S, Ss, shared
+from trackrl_core.config_schema import OPT, C, F, Fs, I, M, Pos, S, Seed, Ss, shared
 
 # The keys every task's yaml holds (conf/task/_base.yaml and the task's own), relative to ``task``:
 # checked when the config is composed (trackrl_core.validation) and when the registry builds the task.
 TASK_KEYS = (
     S("name"), Pos("hold_seconds"), M("observations"), M("terminations"),   # their terms: envs/terms.py loads them
-    *shared("conf/task/_base.yaml", I("num_points", 1), I("cloud_seed", 0),
+    *shared("conf/task/_base.yaml", I("num_points", 1), Seed("cloud_seed"),
             Fs("table_half", 0.0, length=2, lo_open=True)),
     *[r for g in ("dense_terms", "task_terms") for r in (S(f"{g}.*.func"), F(f"{g}.*.weight"))],
     # domain randomisation, opt-in per kind (read by envs/env.py: an absent kind is none)
