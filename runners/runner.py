@@ -87,10 +87,14 @@ def read_checkpoint(path: Path) -> dict:
     return saved
 
 
-def newest_loadable_checkpoint(run_dir: str | os.PathLike, log=print) -> tuple[Path, int, dict] | None:
+RESUME_ADVICE = "remove them or resume=false to start over in this folder"
+
+
+def newest_loadable_checkpoint(run_dir: str | os.PathLike, log=print,
+                               advice: str = RESUME_ADVICE) -> tuple[Path, int, dict] | None:
     """(path, iteration, saved dict) of the newest checkpoint that loads, walking newest to oldest with a
     warning naming each one skipped; None if there is none. A folder whose checkpoints all fail to load
-    is refused (starting over would overwrite them)."""
+    is refused (starting over would overwrite them), with ``advice``: what the calling command takes."""
     found = checkpoints(run_dir)
     skipped = []
     for path, it in found:
@@ -101,8 +105,7 @@ def newest_loadable_checkpoint(run_dir: str | os.PathLike, log=print) -> tuple[P
             log(f"[trackrl] warning: skipping unreadable checkpoint {path} ({type(e).__name__}: "
                 f"{str(e).splitlines()[0] if str(e) else ''})")
     if skipped:
-        raise TrackrlError(f"{run_dir}: none of its checkpoints loads ({', '.join(skipped)}); remove them "
-                           f"or resume=false to start over in this folder")
+        raise TrackrlError(f"{run_dir}: none of its checkpoints loads ({', '.join(skipped)}); {advice}")
     return None
 
 

@@ -79,7 +79,7 @@ def _in_range(v: float, rule: Rule) -> bool:
 
 
 def _expected(rule: Rule) -> str:
-    kind = {"int": "an integer", "float": "a finite number", "bool": "true or false", "str": "a string",
+    kind = {"int": "an integer", "float": "a finite number", "bool": "true or false", "str": "a non-empty string",
             "ints": "a list of integers", "floats": "a list of finite numbers", "strs": "a list of strings",
             "list": "a list", "map": "a mapping"}.get(rule.kind)
     if rule.kind == "choice":
@@ -231,10 +231,13 @@ def _value_at(c: dict, path: str) -> Any:
     return node
 
 
+DEVICE_GROUPS = {"run", "predictor_train", "play", "retarget"}   # every command's own group that has a device
+
+
 def _cross_checks(c: dict, groups: set[str]) -> list[str]:
     out = []
     dev = c.get("device")
-    if groups & {"run", "predictor_train"} and isinstance(dev, str) and not (
+    if groups & DEVICE_GROUPS and isinstance(dev, str) and not (
             dev in ("auto", "cpu", "cuda") or (dev.startswith("cuda:") and dev[5:].isdigit())):
         out.append(f"device={dev!r}: expected auto, cpu, cuda or cuda:N")
     if "run" in groups and _ints(c.get("eval", {}).get("worlds"), c.get("num_envs")):
@@ -269,15 +272,32 @@ def _ints(*vs) -> bool:
     return all(_number(v, True) for v in vs)
 
 
+ENV_KEYS = {"artifacts_dir": "TRACKRL_ARTIFACTS"}   # keys whose default comes from an environment variable
+
+
+def from_env(key: str, value) -> str:
+    """`` (set by the environment variable X)`` when ``key``'s value is that variable's: the user did not
+    type it, so the message must say where it came from."""
+    var = ENV_KEYS.get(key)
+    return f" (set by the environment variable {var}={value!r})" if var and os.environ.get(var) == str(value) else ""
+
+
 def check_writable(folder: str | os.PathLike, key: str) -> None:
     """Create ``folder`` if needed and write (then delete) a temporary file in it."""
     path = Path(folder).absolute()
+    where = from_env(key, folder)
+    if str(folder) == "":
+        raise ConfigError(f"{key}='': empty, not a folder{where}; give a folder")
+    blocker = next((p for p in (path, *path.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        what = "is a file" if blocker == path else f"is under {blocker}, which is a file"
+        raise ConfigError(f"{key}={str(folder)!r}: {what}, not a folder{where}; give a folder (made if missing)")
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path, prefix=".trackrl-probe-"):
             pass
     except OSError as e:
-        raise ConfigError(f"{key}={str(folder)!r}: not a writable folder ({e.strerror or e})") from None
+        raise ConfigError(f"{key}={str(folder)!r}: not a writable folder ({e.strerror or e}){where}") from None
 
 
 def check_artifacts_dir(folder: str) -> None:
@@ -360,6 +380,7 @@ def validate(cfg, groups: Iterable[str], *, probe: bool = True) -> dict:
     groups = tuple(groups)
     c = plain(cfg)
     found = problems(c, groups) + (missing_files(c, groups) if probe else [])
+    found = [m + from_env(m.split("=", 1)[0], c.get(m.split("=", 1)[0])) if "=" in m else m for m in found]
     if found:
         more = f" (and {len(found) - 8} more)" if len(found) > 8 else ""
         raise ConfigError("invalid config: " + "; ".join(found[:8]) + more)
