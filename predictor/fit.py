@@ -8,7 +8,8 @@ clipping, bf16 autocast on CUDA. A checkpoint is written after every ``checkpoin
 (and the last) next to the artifact, with the validation loss;
 ``resume=true`` continues from it (same data order: each epoch's shuffle and augmentation are
 seeded by (seed, epoch)). A stop signal (:mod:`trackrl_core.preempt`: preemption, a time limit) ends the
-job after the current epoch with its checkpoint; launched again, it continues. A non-finite loss
+job after the current training step with a checkpoint of where in the epoch it stopped; launched
+again, it continues with the same draws. A non-finite loss
 stops the job with one message and leaves the last good checkpoint in place. TensorBoard scalars go
 to ``tb_dir`` (the command's Hydra run folder).
 """
@@ -96,6 +97,7 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
     def out_of_patience(last_epoch: int) -> bool:
         return patience is not None and best is not None and last_epoch - best["epoch"] >= int(patience)
     ck, ck_from = load_checkpoint(ckpt_path, device, log) if resume else (None, None)
+    within = None
     if ck is not None:
         try:
             model.load_state_dict(ck["model"])
@@ -105,6 +107,7 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
             raise ConfigError(f"{ck_from}: checkpoint does not fit this predictor config ({type(e).__name__}: "
                               f"{str(e).splitlines()[0]}); force=true retrains from scratch") from None
         epoch, step, history, best = ck["epoch"], ck["step"], ck["history"], ck.get("best")  # older ones: none
+        within = ck.get("within")   # a stop inside an epoch: where in it
         log(f"[predictor] resumed from {ck_from}: epoch {epoch}, step {step}")
     writer = None
     if tb_dir is not None:
@@ -130,8 +133,12 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
         gen = torch.Generator(device=device).manual_seed(int(tc["seed"]) * 100003 + epoch)
         order = torch.randperm(windows.shape[0], generator=torch.Generator().manual_seed(
             int(tc["seed"]) * 100003 + epoch))
-        losses = []
-        for i in range(spe):
+        losses, first = [], 0
+        if within is not None:   # stopped inside this epoch: its batches from there, the same draws
+            first, losses = int(within["batch"]), list(within["losses"])
+            gen.set_state(within["gen"].cpu())
+            within = None
+        for i in range(first, spe):
             b = gather(data, windows[order[i * bs:(i + 1) * bs]].to(device), window, r)
             b = augment(b, data, gen, **aug)
             kp_in = b.kp + noise * torch.randn(b.kp.shape, generator=gen, device=device) if noise > 0 else b.kp
@@ -158,6 +165,14 @@ def train_predictor(pcfg: dict, data: MotionData, ckpt_path: Path, *, device: to
             if writer is not None:
                 writer.add_scalar("train/loss", lv, step)
                 writer.add_scalar("train/lr", sched.get_last_lr()[0], step)
+            # a stop signal acts after this step, not at the epoch's end (minutes away for the paper Π_h on a CPU)
+            if i + 1 < spe and preempt.received():
+                save_checkpoint(ckpt_path, model, opt, sched, epoch, step, history, best,
+                                within={"batch": i + 1, "losses": losses, "gen": gen.get_state()})
+                for closing in (bar, writer):
+                    if closing is not None:
+                        closing.close()
+                preempt.check(f"step {i + 1} of {spe} of epoch", epoch)
         entry = {"epoch": epoch, "step": step, "train_loss": sum(losses) / len(losses)}
         epoch += 1
         keep = epoch % every == 0 or epoch == int(tc["epochs"])
@@ -223,12 +238,14 @@ def previous_checkpoint(path: Path) -> Path:
     return path.with_name(f"{path.stem}.prev{path.suffix}")
 
 
-def save_checkpoint(path: Path, model, opt, sched, epoch, step, history, best=None) -> None:
+def save_checkpoint(path: Path, model, opt, sched, epoch, step, history, best=None, within=None) -> None:
     """Atomic (temporary file, fsync, rename): a kill mid-write leaves the previous checkpoint intact.
     The one it replaces is kept as :func:`previous_checkpoint` (a file corrupted later on disk then
-    costs ``checkpoint_every`` epochs, not the whole run)."""
+    costs ``checkpoint_every`` epochs, not the whole run); an unreadable one was moved aside when it was
+    skipped (:func:`load_checkpoint`), so it never replaces the good backup. ``within``: a stop inside
+    epoch ``epoch`` (the next batch, the epoch's losses so far, its generator's state)."""
     data = atomic.torch_bytes({"model": model.state_dict(), "optim": opt.state_dict(), "sched": sched.state_dict(),
-                               "epoch": epoch, "step": step, "history": history, "best": best})
+                               "epoch": epoch, "step": step, "history": history, "best": best, "within": within})
 
     def keep_previous() -> None:
         if path.is_file():
@@ -236,9 +253,15 @@ def save_checkpoint(path: Path, model, opt, sched, epoch, step, history, best=No
     atomic.write_bytes(path, data, before_rename=keep_previous)
 
 
+def unreadable_checkpoint(path: Path) -> Path:
+    """Where a checkpoint that failed to load is moved (kept for a look, out of the rotation)."""
+    return path.with_name(f"{path.stem}.unreadable{path.suffix}")
+
+
 def load_checkpoint(path: Path, device, log=print) -> tuple[dict | None, Path | None]:
     """The newest loadable of ``path`` and :func:`previous_checkpoint`, with a warning naming each one
-    skipped as unreadable; (None, None) if neither loads (training starts from scratch)."""
+    skipped as unreadable, which is moved to :func:`unreadable_checkpoint` (else the next save would
+    rotate it over the good backup); (None, None) if neither loads (training starts from scratch)."""
     for candidate in (path, previous_checkpoint(path)):
         if not candidate.is_file():
             continue
@@ -248,6 +271,8 @@ def load_checkpoint(path: Path, device, log=print) -> tuple[dict | None, Path | 
                 raise ValueError("not a stage-2 checkpoint")
             return ck, candidate
         except Exception as e:  # truncated, corrupt or foreign: the next older one, or from scratch
+            aside = unreadable_checkpoint(candidate)
             log(f"[predictor] warning: skipping unreadable checkpoint {candidate} ({type(e).__name__}: "
-                f"{str(e).splitlines()[0] if str(e) else ''})")
+                f"{str(e).splitlines()[0] if str(e) else ''}); moved to {aside.name}")
+            os.replace(candidate, aside)
     return None, None
