@@ -19,8 +19,10 @@ Sweep jobs and folders Hydra names itself get step 3 from :func:`undo_refused` i
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 from typing import Iterator
@@ -28,12 +30,47 @@ from typing import Iterator
 from runners import resume
 from runners.relaunch import override_key, override_value, restore_run_overrides
 from trackrl_core import atomic, run_lock
+from trackrl_core.errors import TrackrlError
 
 _accepted: set[Path] = set()   # run folders whose launch the job accepted (its record kept)
+FAILED = ".trackrl.failed"     # a sweep job's refusal, for the report (runners/report.py) and a relaunch
+_sweep: dict = {"jobs": 0, "failed": []}   # this process's sweep jobs (Hydra's basic launcher: one by one)
 
 
 def accept(run_dir: str | os.PathLike) -> None:
     _accepted.add(Path(run_dir).absolute())
+    (Path(run_dir) / FAILED).unlink(missing_ok=True)   # an earlier refusal of this job, now put right
+
+
+@contextlib.contextmanager
+def sweep_job(run_dir: str | os.PathLike, multirun: bool) -> Iterator[None]:
+    """A sweep job that refuses its launch: its one line printed, the refusal recorded in its folder
+    (:data:`FAILED`), and the sweep goes on to its other jobs (Hydra would stop at the first one's
+    exit); :func:`sweep_summary` says so at the end."""
+    if not multirun:
+        yield
+        return
+    _sweep["jobs"] += 1
+    try:
+        yield
+    except TrackrlError as e:
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        folder = Path(run_dir)
+        fresh = folder.is_dir() and not resume.run_files(folder) and not (folder / resume.RECORD_KEPT).exists()
+        if fresh and not isinstance(e, run_lock.RunFolderBusy):   # a folder of a run stays as it was
+            atomic.write_text(folder / FAILED, json.dumps({"error": str(e)}) + "\n")
+        _sweep["failed"].append((folder, str(e)))
+
+
+def sweep_summary() -> int:
+    """After a sweep: the exit status (2 if a job failed), each failed job named."""
+    failed = _sweep["failed"]
+    if not failed:
+        return 0
+    print(f"[trackrl] {len(failed)} of the sweep's {_sweep['jobs']} jobs failed (the others ran):", file=sys.stderr)
+    for folder, error in failed:
+        print(f"  {folder}: {error.splitlines()[0][:300]}", file=sys.stderr)
+    return 2
 
 
 def _typed(args: list[str], key: str) -> Path | None:
@@ -57,10 +94,13 @@ def _refuse_busy_sweep(sweep: Path) -> None:
                                          f"choose another hydra.sweep.dir. Nothing was written")
 
 
-def undo_refused(run_dir: Path, busy: bool = False) -> None:
+def undo_refused(run_dir: Path, busy: bool = False, added: set[str] = frozenset()) -> None:
     """Inside a job that refuses its launch: the accepted record back in ``.hydra/``, or — a first
-    launch, no run in the folder — Hydra's record and log of this launch removed. ``busy``: the folder
-    is another job's; only its record is restored."""
+    launch, no run in the folder — Hydra's record and log of this launch removed; ``added``: the names
+    the refused work itself wrote there (removed). ``busy``: the folder is another job's; only its
+    record is restored."""
+    for name in added - {resume.RECORD, resume.RECORD_KEPT, run_lock.LOCK_NAME}:
+        atomic.remove(run_dir / name)
     if (run_dir / resume.RECORD_KEPT).is_dir() or busy:
         resume.restore_record(run_dir)
         return
@@ -97,7 +137,7 @@ def guard(args: list[str]) -> Iterator[list[str]]:
     (see the module docstring)."""
     from trackrl_core.stage import check_internal_choices, check_run_dir
 
-    check_internal_choices(args)
+    check_internal_choices(args, "run")
     if any(a.startswith("-") for a in args):     # multirun, Hydra's own flags: jobs lock their folders
         sweep = _typed(args, "hydra.sweep.dir")
         if sweep is not None and ("-m" in args or "--multirun" in args):

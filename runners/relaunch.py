@@ -12,8 +12,10 @@ robot kept outside the package is found through it), the result is composed and 
 saved config, read in today's keys (:mod:`runners.saved_config`). Keys that differ
 (except :data:`runners.resume.FREE_KEYS`, which do not change what is trained) are refused, listed
 with both values, before anything is written; ``resume=true`` accepts them (continue the checkpoint
-with the new values, e.g. a higher ``agent.max_iterations``) and ``resume=false`` starts over in the
-folder with the config as typed. The combined config is validated here too
+with the new values, e.g. a higher ``agent.max_iterations``) and ``resume=false`` starts over with the
+config as typed in a folder that holds no checkpoint yet (one that does is refused:
+:func:`runners.resume.plan`). A saved ``resume=`` is not restored: it was how that launch treated the
+folder, and a restored ``resume=false`` would start the run over on its own checkpoints. The combined config is validated here too
 (:func:`trackrl_core.validation.validate`), so a bad value never reaches Hydra's record either.
 Multirun (``-m``) and Hydra's own flags (``--help``, ``--cfg``...) are left to Hydra.
 """
@@ -92,8 +94,10 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
         saved_overrides = [current_override(str(o)) for o in OmegaConf.load(record / "overrides.yaml")]
     typed = [a for a in args if not override_key(a).startswith("hydra.")]
     typed_keys = {override_key(a) for a in typed}
+    # a saved resume= said how that launch treated the folder, not what this one should: restored, a
+    # resume=false would start the run over on its own checkpoints (resume=auto continues them)
     combined = [o for o in saved_overrides if override_key(o) not in typed_keys
-                and not override_key(o).startswith("hydra.")] + typed
+                and not override_key(o).startswith("hydra.") and override_key(o) != "resume"] + typed
     # a task or robot kept outside the package is found through the run's hydra.searchpath
     search = [a for a in args if override_key(a) == SEARCHPATH] or _saved_searchpath(record)
     try:
@@ -109,7 +113,7 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
         more = f" (and {len(changed) - 8} more)" if len(changed) > 8 else ""
         raise ConfigError(f"relaunch of {run_dir} refused: {len(changed)} key(s) differ from the run's saved "
                           f"config (.hydra/config.yaml): {listed}{more}; resume=true continues the run with "
-                          f"the new values, resume=false starts over in this folder, or choose another "
+                          f"the new values, or choose another "
                           f"hydra.run.dir. Nothing was written")
     validate(composed, STAGE3, probe=False)
     saved_search = [o for o in search if o not in args]

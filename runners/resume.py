@@ -17,7 +17,8 @@ before today's reward keys is read in them: :mod:`runners.saved_config`). A fold
 another config is refused with the keys that differ, before any work starts.
 A relaunch in the folder gets the run's saved config back before Hydra starts
 (:mod:`runners.relaunch`). ``resume: true`` continues the newest checkpoint whatever config wrote it (e.g. to raise
-``agent.max_iterations`` of a finished run) and refuses a folder without one; ``false`` starts at 0.
+``agent.max_iterations`` of a finished run) and refuses a folder without one; ``false`` starts at 0 in a
+folder that holds no run yet, and refuses one that does (two runs never share a folder).
 """
 
 from __future__ import annotations
@@ -109,15 +110,51 @@ def restore_record(run_dir: Path) -> None:
             shutil.copy2(f, tmp)
 
 
+def run_files(run_dir: Path) -> list[str]:
+    """The names of a run's own results in ``run_dir`` (checkpoints, run.mcap, policy.onnx)."""
+    from runners.runner import checkpoints
+
+    return [p.name for p, _it in reversed(checkpoints(run_dir))] + [
+        n for n in ("run.mcap", "policy.onnx") if (run_dir / n).exists()]
+
+
+def _refuse_start_over(run_dir: Path) -> None:
+    """resume=false in a folder that holds a run: starting over there would leave the old run's files
+    beside the new one's (model_5.pt of one next to model_3.pt of the other, run.mcap overwritten)."""
+    held = run_files(run_dir)
+    if held:
+        shown = ", ".join(held[:4]) + (f" and {len(held) - 4} more" if len(held) > 4 else "")
+        raise ConfigError(f"resume=false: {run_dir} holds a run ({shown}); starting over there would mix two "
+                          f"runs in one folder. Choose another hydra.run.dir for the new run (resume=auto "
+                          f"continues this one). Nothing was written")
+
+
+def one_run(run_dir: Path, chosen: Path) -> None:
+    """Refuse a folder whose checkpoints are of two runs: one of a lower iteration written after
+    ``chosen`` (the newest by iteration) means a run started over beside an older one (an older trackrl
+    allowed it), and ``chosen`` would be the old run's."""
+    from runners.runner import checkpoints
+
+    found = dict(checkpoints(run_dir))
+    it, when = found.get(chosen), chosen.stat().st_mtime
+    later = [p.name for p, i in found.items() if it is not None and i < it and p.stat().st_mtime > when + 1.0]
+    if later:
+        raise ConfigError(f"{run_dir} mixes two runs: {', '.join(sorted(later))} written after {chosen.name}, "
+                          f"the newest by iteration; give checkpoint=<file> (trackrl.play) or move one run's "
+                          f"checkpoints to a folder of its own")
+
+
 def plan(mode, run_dir: Path, config: dict) -> ResumePlan:
     """What ``resume=<mode>`` does in ``run_dir`` for ``config`` (see the module docstring)."""
     if mode is False:
+        _refuse_start_over(run_dir)
         return ResumePlan(checkpoint=False, finished=None)
     if mode is True:
         found = newest_loadable_checkpoint(run_dir)
         if found is None:
             raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); set "
                               f"hydra.run.dir to the folder of the run to continue, or resume=false")
+        one_run(run_dir, found[0])
         return ResumePlan(checkpoint=True, finished=None, path=found[0])
     if mode != "auto":
         raise ConfigError(f"resume={mode!r}: expected auto, true or false")
@@ -134,6 +171,7 @@ def plan(mode, run_dir: Path, config: dict) -> ResumePlan:
     if found is None:
         return ResumePlan(checkpoint=False, finished=None)
     path, _it, saved = found
+    one_run(run_dir, path)
     _refuse_other_config(mine, (saved.get("infos") or {}).get("config"), str(path))
     return ResumePlan(checkpoint=True, finished=None, path=path)
 

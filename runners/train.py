@@ -25,6 +25,7 @@ files, TensorBoard and checkpoints; rsl-rl syncs parameters and gradients.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +39,7 @@ from runners.export import export_actor_onnx, policy_metadata
 from runners.rollout import rollout
 from runners.run_artifact import write_run_artifact
 from runners.runner import InstrumentedEnv, TimeBudgetReached, TrackrlRunner
-from runners.stage3 import build_stage3, check_predictor_config
+from runners.stage3 import PI_H, build_stage3, check_predictor_config, needs_pi_h
 from trackrl_core import atomic, preempt, run_lock
 from trackrl_core.config_schema import STAGE3
 from trackrl_core.devices import resolve_device
@@ -85,6 +86,26 @@ def _finished(artifact: Path, run_dir: Path, rank: RankInfo) -> RunResult:
                      resumed_from=s.get("resumed_from"))
 
 
+def with_kept_predictor(c: dict, run_dir: Path) -> dict:
+    """``c`` with the Π_h command on the run folder's own ``predictor.mcap`` — a policy kept in models/
+    (runners/best_model.py) carries the Π_h it was trained with, and continuing it against another
+    (the stage-2 cache's for today's config) would change its reward — unless an artifact is given.
+    The config the checkpoints record stays ``c``: a relaunch matches it as before."""
+    kept = run_dir / "predictor.mcap"
+    if not needs_pi_h(c["reward"]) or c["reward"]["commands"][PI_H].get("artifact") or not kept.is_file():
+        return c
+    print(f"[trackrl] Π_h: {kept} (the one this run was trained with, kept beside it)")
+    reward = {**c["reward"], "commands": {**c["reward"]["commands"],
+                                          PI_H: {**c["reward"]["commands"][PI_H], "artifact": str(kept)}}}
+    return {**c, "reward": reward}
+
+
+def _accept(run_dir: Path, rank: RankInfo) -> None:
+    if rank.is_writer:
+        resume.keep_record(run_dir)
+        launch.accept(run_dir)
+
+
 def train(cfg: DictConfig, run_dir: str | Path | None = None, rank: RankInfo | None = None) -> RunResult:
     """Stage 3 (see module docstring). ``run_dir``: the Hydra run folder (``cfg.run_dir`` if None);
     ``rank``: this process's torchrun rank (read from WORLD_SIZE/RANK/LOCAL_RANK if None). The run
@@ -114,15 +135,23 @@ def _train(cfg: DictConfig, run_dir: Path, rank: RankInfo) -> RunResult:
         raise
     if rank.is_writer:
         atomic.sweep_stale(run_dir)   # the locked folder's temporary files are of killed writers
-        resume.keep_record(run_dir)
-        launch.accept(run_dir)
     if rank.distributed and device.startswith("cuda"):  # a bare "cuda" tensor is this rank's GPU, not GPU 0
         torch.cuda.set_device(device)
     setup_torch(device)
     if plan.finished is not None:
+        _accept(run_dir, rank)
         return _finished(plan.finished, run_dir, rank)
 
-    b = build_stage3(c, run_dir, rank, device)
+    # the launch is accepted once its env is built: a refusal while building it (a bad MJCF, a num_envs
+    # that does not fit, a bad predictor artifact) leaves the folder as the launch found it
+    before = set(os.listdir(run_dir)) if rank.is_writer else set()
+    try:
+        b = build_stage3(with_kept_predictor(c, run_dir), run_dir, rank, device)
+    except TrackrlError:
+        if rank.is_writer:
+            launch.undo_refused(run_dir, added=set(os.listdir(run_dir)) - before)
+        raise
+    _accept(run_dir, rank)
     env, ienv, pi_h, runner, agent, upstream = b.env, b.ienv, b.pi_h, b.runner, b.agent, b.upstream
     runner.checkpoint_infos["config"] = c   # what resume=auto matches a relaunch against
     start, resumed_from = 0, None

@@ -70,8 +70,12 @@ def test_sigterm_checkpoints_then_relaunches_resume_and_a_finished_run_is_not_tr
     assert [r["iteration"] for r in again.curves] == [0, 1, 2, 3, 4] and again.eval == done.eval
     with pytest.raises(ConfigError, match=r"a finished run\) belongs to another config \(differs in eval.steps\)"):
         train(compose("run", RUN + ["eval.steps=1"]), run_dir=tmp_path)
+    before = _files(tmp_path)
+    with pytest.raises(ConfigError, match=r"resume=false: .* holds a run \(model_0.pt, .*mix two runs"):
+        train(compose("run", RUN + ["resume=false", "agent.max_iterations=1", "eval.steps=0"]), run_dir=tmp_path)
+    assert _files(tmp_path) == before                                      # never two runs in one folder
     assert train(compose("run", RUN + ["resume=false", "agent.max_iterations=1", "eval.steps=0"]),
-                 run_dir=tmp_path).iterations == 1                         # resume=false: starts over
+                 run_dir=tmp_path / "new").iterations == 1                 # resume=false: a fresh folder
 
 
 def test_bad_resume_value_is_one_clear_error(tmp_path):
@@ -79,14 +83,18 @@ def test_bad_resume_value_is_one_clear_error(tmp_path):
         train(compose("run", RUN + ["resume=sometimes"]), run_dir=tmp_path)
 
 
-def test_stage2_stops_after_the_current_epoch_and_continues(human_motion_artifact, human_motion_overrides,
-                                                           monkeypatch, tmp_path):
+def test_stage2_stops_within_a_step_and_continues_with_the_same_draws(human_motion_artifact,
+                                                                     human_motion_overrides, monkeypatch, tmp_path):
     pcfg = to_dict(compose("predictor_train", human_motion_overrides + [
         "predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=32", "predictor.model.pointnet=[16,32]",
         "predictor.train.window=16", "predictor.train.batch_size=8", "predictor.train.warmup_steps=10",
         "predictor.train.epochs=3", "predictor.train.checkpoint_every=3"]))["predictor"]
     motion, ckpt, cpu = load_motion(human_motion_artifact), tmp_path / "checkpoint.pt", torch.device("cpu")
     real = predictor_fit.compute_loss
+    _, whole, _ = predictor_fit.train_predictor(pcfg, motion, tmp_path / "whole.pt", device=cpu, progress=False,
+                                                log=lambda s: None)          # the same training, not stopped
+    per_epoch = whole[0]["step"]
+    assert per_epoch >= 2                                # else no stop inside an epoch is possible
 
     def loss_then_signal(*a, **k):  # the first training step of epoch 0
         monkeypatch.setattr(predictor_fit, "compute_loss", real)
@@ -97,8 +105,9 @@ def test_stage2_stops_after_the_current_epoch_and_continues(human_motion_artifac
         with preempt.stop_on_signals():
             predictor_fit.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False, log=lambda s: None)
     assert stop.value.code == 128 + signal.SIGINT and not [p for p in tmp_path.iterdir() if ".tmp" in p.name]
-    saved = torch.load(ckpt, weights_only=False)       # epoch 0 is no checkpoint_every epoch: saved for the stop
-    assert saved["epoch"] == 1 and [h["epoch"] for h in saved["history"]] == [0]
+    saved = torch.load(ckpt, weights_only=False)       # stopped after step 1 of epoch 0, not at its end
+    assert saved["epoch"] == 0 and saved["step"] == 1 and saved["history"] == [] and saved["within"]["batch"] == 1
     _, history, timing = predictor_fit.train_predictor(pcfg, motion, ckpt, device=cpu, progress=False,
                                                          log=lambda s: None)
-    assert [h["epoch"] for h in history] == [0, 1, 2] and timing["steps_run"] == 2 * history[0]["step"]
+    assert [h["epoch"] for h in history] == [0, 1, 2] and timing["steps_run"] == 3 * per_epoch - 1
+    assert [h["train_loss"] for h in history] == [h["train_loss"] for h in whole]   # the same draws, batch for batch
