@@ -45,12 +45,45 @@ def predictor_artifact(cfg, *, motion: Artifact | str | Path | None = None, tb_d
 
     def make(path: Path) -> None:
         data = load_motion(motion)
+        warn_cost(pcfg, data, device, log)
         # force retrains from scratch; otherwise an interrupted run's checkpoint is continued
         train_and_write(pcfg, data, path, key=key, motion_digest=motion.digest, device=device,
                         resume=bool(cfg["resume"]) and not force, tb_dir=tb_dir,
                         progress=bool(cfg["progress"]), log=log)
 
     return cached(STAGE, key, artifacts_dir(cfg), make, schema_version=SCHEMA_VERSION, force=force, log=log)
+
+
+CPU_FLOPS = 1e10       # a CPU core's training throughput, roughly (what the cost estimate assumes)
+WARN_SECONDS = 600     # a stage-2 job estimated longer than this on a CPU is announced before it starts
+
+
+def training_cost(pcfg: dict, data) -> tuple[float, float]:
+    """(parameters, training FLOPs) of ``pcfg`` on ``data``: 6 x parameters per scored position, and an
+    epoch scores every training position once, each inside a window that also runs its history."""
+    from predictor.model import ModelConfig, build_model
+
+    with torch.device("meta"):   # the parameter count without allocating them
+        model = build_model(ModelConfig.from_dict({**pcfg["model"], "fps": data.fps}))
+    params = float(sum(p.numel() for p in model.parameters()))
+    frames = float(data.lengths[data.sequences(0)].sum())
+    window, r = int(pcfg["train"]["window"]), model.cfg.receptive_field
+    per_position = window / max(1, window - r + 1)
+    return params, 6.0 * params * frames * per_position * int(pcfg["train"]["epochs"])
+
+
+def warn_cost(pcfg: dict, data, device: torch.device, log=print) -> None:
+    """Before a long stage 2 on the CPU (the paper-size Π_h: hours), say so and how to get the fast path."""
+    if device.type != "cpu":
+        return
+    params, flops = training_cost(pcfg, data)
+    hours = flops / CPU_FLOPS / 3600
+    if hours * 3600 < WARN_SECONDS:
+        return
+    log(f"[predictor] warning: training Π_h ({params / 1e6:.1f} M parameters, {pcfg['train']['epochs']} epochs) "
+        f"on the CPU: up to about {hours:.1f} h here (it is a GPU job). For the fast path stop now (Ctrl-C: a "
+        f"checkpoint within a step) and use predictor=tiny (python -m predictor.train) or scale=demo "
+        f"(python -m trackrl.run), or device=cuda on a GPU machine")
 
 
 def train_and_write(pcfg: dict, data, path: Path, *, key: str, motion_digest: str,

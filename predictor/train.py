@@ -25,7 +25,7 @@ from trackrl_core.stage import CONF_DIR, check_run_dir, user_errors
 def main() -> None:
     """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
     with user_errors():
-        check_run_dir(sys.argv[1:])
+        check_run_dir(sys.argv[1:], "predictor_train")
     from trackrl_core.preempt import exit_quietly
 
     with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)

@@ -9,7 +9,7 @@ resume, and its best policy so far is kept small enough to travel with the worki
         model_<it>.pt      actor and critic with their observation normalisers, the iteration, the
                            curves; no optimiser state (a continuation restarts Adam: TrackrlRunner.resume)
         curve.csv          one row per iteration: agent steps, success, lifted, closest fingertip, return
-        best.json          the score it was kept for, where it came from, when
+        best.json          the score it was kept for, the run's name and command, when
         predictor.mcap     reward=ours: the Π_h the run was trained with (when given), which
                            ``trackrl.play`` then uses instead of looking the stage-2 cache up
 
@@ -68,6 +68,16 @@ def write_curve(path: Path, curves: list[dict]) -> None:
                         log.get("Metrics/closest_fingertip_m"), r.get("mean_return"), log.get("/track/pred_err_mm")])
 
 
+def run_command(run_dir: Path) -> str:
+    """The ``python -m trackrl.run`` command line of the run (its saved overrides; ``hydra.*`` ones,
+    which name the machine's folders, left out), or "" for a run not launched by the command."""
+    overrides = run_dir / ".hydra" / "overrides.yaml"
+    if not overrides.is_file():
+        return ""
+    typed = [str(o) for o in OmegaConf.load(overrides) if not str(o).lstrip("+~").startswith("hydra.")]
+    return " ".join(["python -m trackrl.run", *typed])
+
+
 def keep_best(run_dir: str | os.PathLike, models_dir: str | os.PathLike = "models", note: str = "",
               predictor: str | os.PathLike | None = None) -> tuple[Path, bool, str]:
     """Copy ``run_dir``'s newest checkpoint (and ``predictor``, the run's Π_h artifact) into
@@ -107,8 +117,11 @@ def keep_best(run_dir: str | os.PathLike, models_dir: str | os.PathLike = "model
     if predictor is not None:
         shutil.copyfile(predictor, tmp / "predictor.mcap")
     last = curves[-1]
+    # the run's name and command, not its folder: an absolute path of the machine it was kept on means
+    # nothing on a fresh clone (and tells of that machine)
     meta = {"score": list(new), "score_terms": ["success", "lifted", "-closest_fingertip_m"], "iteration": it,
-            "agent_steps": last["agent_steps"], "from": str(run_dir), "device": config.get("device"),
+            "agent_steps": last["agent_steps"], "run": run_dir.resolve().name, "command": run_command(run_dir),
+            "device": config.get("device"),
             "kept": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "note": note}
     (tmp / "best.json").write_text(json.dumps(meta, indent=1) + "\n")
     old_dir = dest.with_name(f".{dest.name}.old")

@@ -51,6 +51,19 @@ class PlayResult:
     keypoint_weights: np.ndarray
 
 
+KEPT_MODELS = Path(__file__).resolve().parents[1] / "models"   # the repository's kept policies (tracked)
+
+
+def default_out(run_dir: Path) -> Path:
+    """``<run>/play/<date_time>``; for a policy kept in the repository's ``models/`` (tracked files: a
+    play must not write into the repository), ``outputs/play/<name>/<date_time>``."""
+    stamp = _dt.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
+    real = run_dir.resolve()
+    if real == KEPT_MODELS or KEPT_MODELS in real.parents:
+        return Path("outputs") / "play" / real.name / stamp
+    return run_dir / "play" / stamp
+
+
 def run_config(run_dir: Path) -> dict:
     """The run's saved config: run.mcap's metadata (resolved), else .hydra/config.yaml; in today's
     keys (:func:`runners.saved_config.current`)."""
@@ -83,9 +96,13 @@ def _checkpoint(run_dir: Path, given) -> Path:
             raise ConfigError(f"checkpoint={given}: {path} is not a loadable rsl-rl checkpoint "
                               f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
         return path
-    found = newest_loadable_checkpoint(run_dir)   # a torn newest one: the one before, with a warning
+    found = newest_loadable_checkpoint(   # a torn newest one: the one before, with a warning
+        run_dir, advice="pass checkpoint=<file> naming one that loads (trackrl.play takes no resume=)")
     if found is None:
         raise ConfigError(f"run={run_dir}: no model_<it>.pt checkpoint there (pass checkpoint=<file>)")
+    from runners.resume import one_run
+
+    one_run(run_dir, found[0])   # a folder of two runs: which one to play is the user's to say
     return found[0]
 
 
@@ -151,9 +168,12 @@ def play(cfg: DictConfig | dict, out_dir: str | Path | None = None) -> PlayResul
     world = int(p["render"]["world"])
     if not 0 <= world < int(p["num_envs"]):
         raise ConfigError(f"render.world={world}: the play has num_envs={p['num_envs']} world(s)")
+    if int(p["worlds"]) > int(p["num_envs"]):
+        print(f"[trackrl] worlds={p['worlds']} > num_envs={p['num_envs']}: recording the {p['num_envs']} "
+              f"world(s) there are (num_envs={p['worlds']} records {p['worlds']})")
     c = run_config(run_dir)
     ckpt = _checkpoint(run_dir, p.get("checkpoint"))
-    out = Path(out_dir or p.get("out") or run_dir / "play" / _dt.datetime.now().strftime("%Y-%m-%d_%H-%M-%S"))
+    out = Path(out_dir or p.get("out") or default_out(run_dir))
     check_output_folder(out, "out")                # not found only after the whole rollout
     device = resolve_device(str(p["device"]))
     setup_torch(device)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -98,14 +99,33 @@ def _method_before_the_key(config: dict) -> str:
     return "custom"
 
 
+FAILED = ".trackrl.failed"   # a sweep job's refusal (runners.launch.sweep_job writes it)
+
+
 def find_runs(sweep: Path) -> list[Path]:
-    """Run folders under ``sweep``: those holding run.mcap, and Hydra job folders (``.hydra/``)."""
-    found = {p.parent for p in sweep.rglob("run.mcap")}
-    found |= {p.parent for p in sweep.rglob(".hydra") if p.is_dir() and (p / "config.yaml").exists()}
+    """Run folders under ``sweep``: those holding run.mcap, Hydra job folders (``.hydra/``) and sweep
+    jobs that were refused (:data:`FAILED`). Symlinked folders are followed (a sweep assembled from
+    runs kept elsewhere), each real folder once."""
+    found, seen = set(), set()
+    for here, dirs, files in os.walk(sweep, followlinks=True):
+        real = os.path.realpath(here)
+        if real in seen:          # a link back up the tree, or two links to one run
+            dirs[:] = []
+            continue
+        seen.add(real)
+        folder = Path(here)
+        if "run.mcap" in files or FAILED in files or (folder / ".hydra" / "config.yaml").is_file():
+            found.add(folder)
+        dirs[:] = [d for d in dirs if d != ".hydra"]
     return sorted(found, key=lambda p: str(p))
 
 
 def _why_missing(run_dir: Path) -> str:
+    if (run_dir / FAILED).is_file():
+        try:
+            return "refused: " + str(json.loads((run_dir / FAILED).read_text())["error"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return f"refused ({FAILED} unreadable)"
     ckpts = sorted(run_dir.glob("model_*.pt"), key=lambda p: int(p.stem.split("_")[1]))
     why = "no run.mcap"
     why += f" ({len(ckpts)} checkpoints, last {ckpts[-1].name}: interrupted or still running)" if ckpts else \
@@ -240,6 +260,7 @@ def write_report(sweep: str | Path, out: str | Path | None = None, last: float =
         raise DataError(f"--last {last}: expected a fraction in (0, 1]")
     out = check_output_folder(out, "--out") if out else sweep / "report"   # before reading any run
     dirs = [d for d in find_runs(sweep) if out not in d.parents and d != out]
+    rel = lambda p: str(p.relative_to(sweep)) if sweep in p.parents else str(p)
     if not dirs:
         raise DataError(f"{sweep}: no runs found (expected Hydra job folders with run.mcap, e.g. from "
                         f"`python -m trackrl.run -m +experiment=paper_baselines`)")
@@ -250,7 +271,6 @@ def write_report(sweep: str | Path, out: str | Path | None = None, last: float =
     out.mkdir(parents=True, exist_ok=True)
     png = plot(groups, out / "success.png")
     tab = table(groups) if groups else "(no finished runs)"
-    rel = lambda p: str(p.relative_to(sweep)) if sweep in p.parents else str(p)
     md = [f"# Results: {sweep}", "", f"{len(runs)} finished runs, {len(failed)} failed or incomplete.", "",
           "## Final success rate", "",
           f"Mean ± std over seeds of each run's mean success over its last {100 * last:g}% of iterations.", "",

@@ -40,7 +40,7 @@ def main() -> None:
     from trackrl_core.stage import check_internal_choices
 
     with user_errors():
-        check_internal_choices(sys.argv[1:])
+        check_internal_choices(sys.argv[1:], "play")
     from trackrl_core.preempt import exit_quietly
 
     with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)

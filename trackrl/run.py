@@ -37,16 +37,23 @@ def main() -> None:
     with preempt.exit_quietly(), user_errors(), launch.guard(sys.argv[1:]) as args:   # the typed folder locked,
         sys.argv[1:] = args                                     # a refusal undone (runners.launch)
         hydra_main()
+        code = launch.sweep_summary()   # a sweep whose jobs failed: each named, and a failed exit
+    if code:
+        raise SystemExit(code)
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="run", version_base="1.3")
 def hydra_main(cfg: DictConfig) -> None:
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
+    from runners import launch
     from runners.train import train
 
-    with preempt.stop_on_signals(), user_errors():   # a stop signal: checkpoint, exit (trackrl_core.preempt)
-        result = train(cfg, run_dir=HydraConfig.get().runtime.output_dir)
+    hc = HydraConfig.get()
+    job = launch.sweep_job(hc.runtime.output_dir, hc.mode == RunMode.MULTIRUN)   # a refused job: the others run
+    with preempt.stop_on_signals(), user_errors(), job:   # a stop signal: checkpoint, exit (trackrl_core.preempt)
+        result = train(cfg, run_dir=hc.runtime.output_dir)
         if result.artifact is None:  # a torchrun rank != 0: rank 0 wrote the files
             return
         print(f"[trackrl] run folder:   {result.run_dir}")

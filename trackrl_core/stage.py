@@ -88,9 +88,12 @@ def override_value(override: str):
     return value if isinstance(value, str) else raw
 
 
-def check_internal_choices(args: Sequence[str]) -> None:
+def check_internal_choices(args: Sequence[str], config_name: str | None = None) -> None:
     """``task=_base``: a group file whose name starts with ``_`` holds the keys the group's configs
-    share, it is not one of them (composed alone it fails with an interpolation error)."""
+    share, it is not one of them (composed alone it fails with an interpolation error). With
+    ``config_name``: also a key added with ``+`` that no code reads (:func:`check_added_keys`)."""
+    if config_name is not None:
+        check_added_keys(config_name, args)
     for a in args:
         key, _, value = a.partition("=")
         group = key.lstrip("+~")
@@ -102,13 +105,78 @@ def check_internal_choices(args: Sequence[str]) -> None:
                                f"config shares; it is not a {group} to choose. Choose one of {', '.join(choices)}")
 
 
-def check_run_dir(args: Sequence[str]) -> None:
+def check_run_dir(args: Sequence[str], config_name: str | None = None) -> None:
     """A ``hydra.run.dir=<folder>`` among the command-line arguments must be a writable folder (made
     if missing): Hydra itself would stop on it with a traceback."""
     from trackrl_core.validation import check_writable
 
-    check_internal_choices(args)   # the one command-line check every stage's entry point makes first
+    check_internal_choices(args, config_name)   # the command-line checks every stage's entry point makes first
     for a in args:
         key, _, value = a.partition("=")
         if key.lstrip("+") == "hydra.run.dir" and value:
             check_writable(override_value(a), "hydra.run.dir")   # as Hydra takes it: quotes stripped
+
+
+def _first_of_sweep(override: str) -> str:
+    """``seed=0,1,2`` -> ``seed=0`` (one job's value: enough to compose a config with the sweep's keys)."""
+    try:
+        from hydra.core.override_parser.overrides_parser import OverridesParser
+
+        o = OverridesParser.create().parse_override(override)
+        if o.is_sweep_override():
+            return f"{override.split('=', 1)[0]}={next(iter(o.sweep_string_iterator()))}"
+    except Exception:   # Hydra refuses it itself, with its own message
+        pass
+    return override
+
+
+def check_added_keys(config_name: str, args: Sequence[str]) -> None:
+    """``+agent.max_iteration=3`` (the spelling Hydra's own hint suggests for a key it does not know) adds
+    a key no code reads: the run would silently ignore it. Refused by name, with the nearest keys there
+    are; a ``+group=choice`` (``+experiment=paper_tasks``) and ``hydra.*`` keys are Hydra's own."""
+    import difflib
+
+    added = []
+    for a in args:
+        key = a.split("=", 1)[0]
+        name = key.lstrip("+~")
+        if key.startswith("+") and "=" in a and not name.startswith("hydra.") and not (
+                CONF_DIR / name.replace(".", "/")).is_dir() and not name.split("@")[0] == "hydra":
+            added.append((a, name))
+    if not added:
+        return
+    rest = [_first_of_sweep(a) for a in args if "=" in a and not a.startswith("-") and a not in {x for x, _ in added}
+            and not a.split("=", 1)[0].lstrip("+~").startswith("hydra")]
+    try:
+        base = compose(config_name, rest)
+    except Exception:   # Hydra refuses the command line itself, with its own message
+        return
+    for a, name in added:
+        parent, _, leaf = name.rpartition(".")
+        node = OmegaConf.select(base, parent, default=None) if parent else base
+        if OmegaConf.select(base, name, default=_ABSENT) is _ABSENT and not _declared(name):
+            keys = [str(k) for k in node.keys()] if isinstance(node, DictConfig) else []
+            near = difflib.get_close_matches(leaf, keys, n=3)
+            hint = f"; did you mean {', '.join((parent + '.' if parent else '') + k for k in near)}?" if near else ""
+            raise TrackrlError(f"{a}: {name} is not a key of the {config_name} config, so nothing would read "
+                               f"it (a + adds a key){hint}")
+
+
+_ABSENT = object()
+
+
+def _declared(name: str) -> bool:
+    """A key the schema declares (an optional one a yaml may lack), or one under a mapping of entries
+    (``reward.terms.*``: a new reward term), or a task's or robot's (their own validation names a key
+    their code's ``KEYS`` do not declare)."""
+    from trackrl_core.config_schema import CODE_GROUPS, GROUPS
+
+    parts = name.split(".")
+    if parts[0] in CODE_GROUPS:
+        return True
+    for rule in (r for rules in GROUPS.values() for r in rules):
+        rp = rule.path.split(".")
+        star = rp.index("*") if "*" in rp else None
+        if rp == parts or (star is not None and len(parts) > star and parts[:star] == rp[:star]):
+            return True
+    return False
