@@ -78,7 +78,12 @@ def _get(row: dict, key: str) -> float:
 def swing(dist_mm: list[float]) -> dict:
     """Start, best, first approach, farthest excursion after it and end (last tenth) of a fingertip curve."""
     d = np.asarray(dist_mm, dtype=float)
-    start, best = d[0], np.nanmin(d)
+    finite = np.flatnonzero(np.isfinite(d))
+    if not finite.size:   # no distance at all: every figure NaN, so the gate fails
+        return {"start": np.nan, "best": np.nan, "approach_it": 0, "excursion": np.nan, "end": np.nan}
+    # the start is the first iteration that measured a distance: a NaN first row (no episode data yet)
+    # would make the halfway mark NaN, no iteration reach it, and the excursion only the last row
+    start, best = d[finite[0]], np.nanmin(d)
     half = start - 0.5 * (start - best)
     approach = int(np.argmax(d <= half)) if np.any(d <= half) else len(d) - 1
     k = max(1, len(d) // 10)

@@ -87,18 +87,19 @@ def test_stage_groups_each_validate_their_own_keys(tmp_path):
         validate(compose("predictor_train", ["predictor.train.lr=-1"]), STAGE2, probe=False)
 
 
-def test_stage3_refuses_before_any_work(tmp_path):
+def test_stage3_refuses_before_any_work(tmp_path, monkeypatch):
     """num_envs=abc used to surface only after stages 1-2 were rebuilt; now nothing is built."""
+    import runners.train
     from runners.train import train
 
+    built = []
+    monkeypatch.setattr(runners.train, "build_stage3", lambda *a, **k: built.append(a) or pytest.fail("built"))
     art = tmp_path / "art"
     for bad, message in [("num_envs=abc", "num_envs='abc'"), ("predictor.model.vocab=10", "predictor.model.vocab=10"),
-                         ("predictor.model.num_points=50", "task.num_points=100")]:
-        t0 = time.perf_counter()
+                         ("predictor.model.num_points=50", "task.num_points=100"), ("seed=4294967296", "seed=")]:
         with pytest.raises(ConfigError, match=message):
             train(compose("run", ["scale=smoke", f"artifacts_dir={art}", bad]), run_dir=tmp_path / "run")
-        assert time.perf_counter() - t0 < 5
-    assert not list(art.rglob("*.mcap"))
+    assert built == [] and not list(art.rglob("*.mcap"))   # no Π_h, no env: refused before the assembly
     (tmp_path / "a_file").write_text("x")
     with pytest.raises(ConfigError, match="artifacts_dir=.*not a writable folder"):
         train(compose("run", ["scale=smoke", f"artifacts_dir={tmp_path / 'a_file' / 'art'}"]), run_dir=tmp_path / "r")

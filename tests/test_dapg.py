@@ -144,11 +144,13 @@ def test_demos_of_another_robot_are_refused(env_and_runner, human_motion_overrid
 def test_checkpoint_keeps_the_dapg_iteration(env_and_runner):
     _, _, runner = env_and_runner
     alg = runner.alg
+    kept = alg.bc_iteration
+    alg.bc_iteration = 7                       # not the 0 a fresh algorithm has: a load that drops it fails
     saved = alg.save()
-    k = alg.bc_iteration
     alg.bc_iteration = 0
     alg.load(saved, None, True)
-    assert alg.bc_iteration == k == saved["dapg_iteration"]
+    assert alg.bc_iteration == 7 == saved["dapg_iteration"]
+    alg.bc_iteration = kept
 
 
 def test_warm_start_fits_the_demos(env_and_runner):

@@ -72,7 +72,7 @@ def test_second_launch_into_a_running_jobs_folder_is_refused_writing_nothing(oth
     assert run_lock.acquire(folder, log=logs.append)
     try:
         assert len(logs) == 1 and f"stale lock of pid {job.pid} " in logs[0] and "taking it over" in logs[0]
-        assert run_lock.holder(folder) is None or run_lock.held(folder)
+        assert run_lock.held(folder) and run_lock.holder(folder)["pid"] == os.getpid()   # ours now
     finally:
         run_lock.release(folder)
     assert not (folder / run_lock.LOCK_NAME).exists()         # released at the end: no lock file left

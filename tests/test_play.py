@@ -192,7 +192,7 @@ def test_the_check_finds_what_is_wrong(tmp_path):
             w.write("/y", {"i": 2}, schema={"type": "object"})
 
 
-def test_play_refuses_bad_input_before_building_anything(run, tmp_path):
+def test_play_refuses_bad_input_before_building_anything(run, tmp_path, monkeypatch):
     with pytest.raises(ConfigError, match="run=<run folder> is required"):
         play(compose("play", []))
     with pytest.raises(ConfigError, match="not a trackrl.run folder"):
@@ -208,13 +208,9 @@ def test_play_refuses_bad_input_before_building_anything(run, tmp_path):
         play(compose("play", [f"run={run.run_dir}", f"checkpoint={tmp_path / 'torn.pt'}"]))
     with pytest.raises(ConfigError, match=r"out='.*torn.pt': is an existing file, not a folder"):
         play(compose("play", [f"run={run.run_dir}", f"out={tmp_path / 'torn.pt'}"]))
+    monkeypatch.delenv("DISPLAY", raising=False)   # a headless box, also on a host that has a display
     with pytest.raises(ConfigError, match="needs a display"):
-        import os
-
-        if not os.environ.get("DISPLAY"):
-            play(compose("play", [f"run={run.run_dir}", "viewer=true", "device=cpu"]), out_dir=tmp_path / "v")
-        else:
-            raise ConfigError("needs a display (skipped: this box has one)")
+        play(compose("play", [f"run={run.run_dir}", "viewer=true", "device=cpu"]), out_dir=tmp_path / "v")
     assert json.loads(json.dumps(run.eval))["from_reset"]
 
 

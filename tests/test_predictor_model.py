@@ -112,6 +112,8 @@ def test_reset_by_bool_mask_and_bf16():
     kp, clouds, mask, label = inputs()
     ref = m(kp, clouds, mask, label)
     inc = IncrementalPredictor(m, N, "cpu", dtype=torch.bfloat16)
+    for t in range(5):                         # a history of other inputs first: the reset must clear it
+        inc.step(kp[:, t].flip(0) + 0.1, clouds[:, t], mask[:, t], label)
     inc.reset(torch.ones(N, dtype=torch.bool))
     out = torch.stack([inc.step(kp[:, t], clouds[:, t], mask[:, t], label) for t in range(12)], 1)
     assert out.dtype == torch.float32

@@ -187,7 +187,7 @@ def _rewrite_motion(src, path, **changes):
     return path
 
 
-def test_bad_inputs(human_motion_artifact, cfg_overrides, tmp_path):
+def test_bad_inputs(human_motion_artifact, cfg_overrides, tmp_path, monkeypatch):
     cfg = compose("predictor_train", cfg_overrides + [f"artifacts_dir={tmp_path / 'art'}"])
     with pytest.raises(ArtifactError, match="artifact not found"):
         predictor_artifact(cfg, motion=tmp_path / "missing.mcap")
@@ -216,11 +216,9 @@ def test_bad_inputs(human_motion_artifact, cfg_overrides, tmp_path):
     assert not list((tmp_path / "art").rglob("*.mcap"))      # nothing half-written
     with pytest.raises(ArtifactError, match="expected 'predictor'"):
         load_predictor(human_motion_artifact.path)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)   # a CPU box, also on a CUDA host
     with pytest.raises(ConfigError, match="CUDA is not available"):
-        if not torch.cuda.is_available():
-            resolve_device("cuda")
-        else:
-            raise ConfigError("CUDA is not available (skipped: machine has CUDA)")
+        resolve_device("cuda")
 
 
 def test_augmentation_is_rigid_and_adds_distractors(motion):

@@ -5,7 +5,6 @@ without any shared file naming it, and declares its own key's rule in its module
 from __future__ import annotations
 
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -80,9 +79,11 @@ def test_its_keys_are_checked_at_compose_time_and_by_the_registry(override, mess
         load_robot(to_dict(cfg)["robot"])
 
 
-def test_a_bad_value_of_its_own_key_stops_the_run_before_any_work(tmp_path):
-    art = tmp_path / "art"
-    t0 = time.perf_counter()
+def test_a_bad_value_of_its_own_key_stops_the_run_before_any_work(tmp_path, monkeypatch):
+    import runners.train
+
+    art, built = tmp_path / "art", []
+    monkeypatch.setattr(runners.train, "build_stage3", lambda *a, **k: built.append(a) or pytest.fail("built"))
     with pytest.raises(ConfigError, match="robot.jaw_width=0: expected a finite number > 0"):
         train(compose("run", ROBOT + ["scale=smoke", f"artifacts_dir={art}", "robot.jaw_width=0"]), run_dir=tmp_path / "run")
-    assert time.perf_counter() - t0 < 5 and not list(art.rglob("*.mcap"))   # no stage 1-2 built, no env
+    assert built == [] and not list(art.rglob("*.mcap"))   # no stage 1-2 built, no env

@@ -64,9 +64,13 @@ def _number(v: Any, integer: bool) -> bool:
     return isinstance(v, int) if integer else isinstance(v, (int, float))
 
 
+def _num(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else f"{x:g}"   # 4294967295, not 4.29497e+09
+
+
 def _bounds(rule: Rule) -> str:
-    lo = "" if rule.lo is None else (f" > {rule.lo:g}" if rule.lo_open else f" >= {rule.lo:g}")
-    hi = "" if rule.hi is None else (f" < {rule.hi:g}" if rule.hi_open else f" <= {rule.hi:g}")
+    lo = "" if rule.lo is None else (f" > {_num(rule.lo)}" if rule.lo_open else f" >= {_num(rule.lo)}")
+    hi = "" if rule.hi is None else (f" < {_num(rule.hi)}" if rule.hi_open else f" <= {_num(rule.hi)}")
     return (lo + ("," if lo and hi else "") + hi) if (lo or hi) else ""
 
 
