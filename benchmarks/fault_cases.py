@@ -215,6 +215,50 @@ def _report(args):
     return command
 
 
+def _remember(name: str):
+    return lambda w: w.state.__setitem__(name, _listing(w.folder / "runs" / name))
+
+
+def _unchanged(name: str):
+    def after(w: Work) -> tuple[bool, str]:
+        same = _listing(w.folder / "runs" / name) == w.state[name]
+        return same, "the run's folder as it was" if same else "the refused launch changed the run's folder"
+    return after
+
+
+def _gone(name: str):
+    def after(w: Work) -> tuple[bool, str]:
+        left = w.folder / "runs" / name
+        return not left.exists(), "no folder left" if not left.exists() else f"left: {sorted(os.listdir(left))}"
+    return after
+
+
+def _saved_resume_false(w: Work) -> None:
+    """A stopped run launched with resume=false: its saved overrides hold it."""
+    import yaml
+
+    folder = w.copy_run("saved_false")
+    saved = folder / ".hydra" / "overrides.yaml"
+    saved.write_text(yaml.safe_dump(yaml.safe_load(saved.read_text()) + ["resume=false"]))
+
+
+def _env_artifacts(value):
+    def command(w: Work):
+        env = {**ENV, "TRACKRL_ARTIFACTS": value(w)}
+        return subprocess.run([sys.executable, "-m", MODULES["data"], f"hydra.run.dir={w.folder / 'hydra' / 'env_art'}"],
+                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    return command
+
+
+def _report_linked(w: Work):
+    sweep = w.folder / "linked_sweep"
+    sweep.mkdir(exist_ok=True)
+    if not (sweep / "0-run").exists():
+        (sweep / "0-run").symlink_to(w.base_run, target_is_directory=True)
+    return subprocess.run([sys.executable, "-m", "trackrl.report", str(sweep), "--out", str(w.folder / "rep_linked")],
+                          cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=300)
+
+
 R, P, D, F = "run", "predictor", "data", "fault"
 FAULTS = [
     Case("second launch, job running", R, F, lambda w: [f"hydra.run.dir={w.folder / 'runs' / 'busy'}"],
@@ -229,7 +273,7 @@ FAULTS = [
          names=("SIGINT received", "checkpoint written"), check=_checkpoint_after_iteration_1),
     Case("Ctrl-C twice stage 3", R, F, expect="stopped", command=_sigint_run(2), check=_stopped_at_once),
     Case("Ctrl-C stage 2", P, F, expect="stopped", command=_sigint_stage2,
-         names=("SIGINT received", "stopped after epoch"), check=_stage2_checkpoint),
+         names=("SIGINT received", "stopped after step"), check=_stage2_checkpoint),
     Case("disk full stage 1", D, F, names=("disk full writing", "human_motion.mcap", "free there"),
          command=_disk_full("data", "artifacts_dir", "64k"), after=_disk_clean("data")),
     Case("disk full stage 3", R, F, names=("disk full writing", "free there"),
@@ -256,4 +300,28 @@ FAULTS = [
          names=("--out", "existing file")),
     Case("retarget ik.iterations=0", "retarget", F, lambda w: [f"artifacts_dir={w.art}", "ik.iterations=0"],
          names=("ik.iterations",), base="bare"),
+    # issue 32: relaunch and refusal never lose work; every command's bad values are one line
+    Case("resume=false into a run's folder", R, F, lambda w: [f"hydra.run.dir={w.copy_run('restart')}", "resume=false"],
+         names=("resume=false", "mix two runs"), setup=_remember("restart"), after=_unchanged("restart"), base="bare"),
+    Case("saved resume=false not restored", R, F, lambda w: [f"hydra.run.dir={w.folder / 'runs' / 'saved_false'}"],
+         expect="handled", setup=_saved_resume_false, check=in_output("resumed"), base="bare"),
+    Case("refused while the env is built", R, F, lambda w: [f"hydra.run.dir={w.folder / 'runs' / 'env_refused'}",
+                                                           "reward=task", "num_envs=100000000"],
+         names=("num_envs=100000000",), after=_gone("env_refused")),
+    Case("+agent.max_iteration=3", R, F, ["+agent.max_iteration=3"], names=("max_iteration", "max_iterations")),
+    Case("seed beyond 2^32-1", R, F, ["seed=4294967296"], names=("seed=4294967296", "4294967295")),
+    Case("retarget device=cuda w/o CUDA", "retarget", F, lambda w: [f"artifacts_dir={w.art}", "device=cuda"],
+         names=("device=cuda", "CUDA is not available"), base="bare"),   # (a CPU box: the case's premise)
+    Case("retarget device=tpu", "retarget", F, lambda w: [f"artifacts_dir={w.art}", "device=tpu"],
+         names=("device='tpu'",), base="bare"),
+    Case("play seed beyond 2^32-1", "play", F, lambda w: [f"run={w.base_run}", "seed=4294967296"], names=("seed",),
+         base="bare"),
+    Case("TRACKRL_ARTIFACTS a file", D, F, command=_env_artifacts(lambda w: str(w.folder / "a_file")),
+         names=("is a file", "TRACKRL_ARTIFACTS")),
+    Case("TRACKRL_ARTIFACTS empty", D, F, command=_env_artifacts(lambda w: ""), names=("empty", "TRACKRL_ARTIFACTS")),
+    Case("play all checkpoints unreadable", "play", F, lambda w: [f"run={w.copy_run('play_torn')}"],
+         setup=lambda w: [garble(p) for p in w.copy_run("play_torn").glob("model_*.pt")],
+         names=("checkpoint=", "none of its checkpoints loads"), check=None, base="bare"),
+    Case("report on symlinked runs", "report", F, expect="handled", command=_report_linked,
+         check=in_output("1 runs")),
 ]

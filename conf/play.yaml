@@ -11,7 +11,7 @@ defaults:
 
 run: null                # the run folder (trackrl.run's hydra.run.dir): run.mcap or .hydra/config.yaml, model_<it>.pt
 checkpoint: null         # a model_<it>.pt (a path, or a file name inside the run folder); null: the newest
-out: null                # folder for play.mp4 / play.mcap; null: <run>/play/<date_time>
+out: null                # folder for play.mp4 / play.mcap; null: <run>/play/<date_time> (a kept models/<name>: outputs/play/<name>/<date_time>)
 num_envs: 1              # worlds simulated
 worlds: 1                # worlds recorded in play.mcap (side by side in Foxglove, world_spacing m apart)
 world_spacing: 1.2
