@@ -101,7 +101,7 @@ def test_stage3_refuses_before_any_work(tmp_path, monkeypatch):
             train(compose("run", ["scale=smoke", f"artifacts_dir={art}", bad]), run_dir=tmp_path / "run")
     assert built == [] and not list(art.rglob("*.mcap"))   # no Π_h, no env: refused before the assembly
     (tmp_path / "a_file").write_text("x")
-    with pytest.raises(ConfigError, match="artifacts_dir=.*not a writable folder"):
+    with pytest.raises(ConfigError, match=r"artifacts_dir=.*: is under .*a_file, which is a file, not a folder"):
         train(compose("run", ["scale=smoke", f"artifacts_dir={tmp_path / 'a_file' / 'art'}"]), run_dir=tmp_path / "r")
 
 
