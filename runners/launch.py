@@ -62,6 +62,13 @@ def sweep_job(run_dir: str | os.PathLike, multirun: bool) -> Iterator[None]:
         _sweep["failed"].append((folder, str(e)))
 
 
+def end_of_sweep() -> None:
+    """After a sweep whose jobs failed: exit status 2, with each failed job named."""
+    code = sweep_summary()
+    if code:
+        raise SystemExit(code)
+
+
 def sweep_summary() -> int:
     """After a sweep: the exit status (2 if a job failed), each failed job named."""
     failed = _sweep["failed"]

@@ -192,8 +192,9 @@ def test_stage2_checkpoint_falls_back_to_the_previous_one(tmp_path):
     ck, used = load_checkpoint(path, "cpu", logs.append)
     assert used == previous_checkpoint(path) and ck["epoch"] == 1
     assert len(logs) == 1 and "skipping unreadable checkpoint" in logs[0] and str(path) in logs[0]
+    assert not path.exists() and (tmp_path / "checkpoint.unreadable.pt").is_file()   # out of the rotation
     previous_checkpoint(path).write_bytes(b"junk")
-    assert load_checkpoint(path, "cpu", logs.append) == (None, None) and len(logs) == 3
+    assert load_checkpoint(path, "cpu", logs.append) == (None, None) and len(logs) == 2
 
 
 def test_stage3_resume_walks_back_to_the_newest_loadable_checkpoint(tmp_path):

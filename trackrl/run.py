@@ -2,10 +2,8 @@
 
     python -m trackrl.run                                   # grasp_lift x allegro, reward=ours
     python -m trackrl.run scale=demo                        # the embedded CPU demo (few worlds/iterations)
-    python -m trackrl.run scale=gpu device=cuda reward=dense
     python -m trackrl.run hydra.run.dir=<run folder>                    # continue a stopped run with its saved config
     python -m trackrl.run -m reward=ours,dense,task seed=0,1,2          # one folder per job
-    python -m trackrl.run scale=demo video=true video_interval=10      # + videos/iter_<it>.mp4, TensorBoard
     torchrun --nproc_per_node=2 -m trackrl.run device=cuda scale=gpu    # 2 GPUs (runners.distributed)
 
 Each run folder holds rsl-rl's TensorBoard logs, checkpoints ``model_<it>.pt``, ``policy.onnx`` and
@@ -28,8 +26,7 @@ from trackrl_core import preempt  # noqa: E402
 
 
 def main() -> None:
-    """Lock a typed run folder and restore a relaunched run's saved config (or refuse the launch)
-    before Hydra writes anything (:mod:`runners.launch`)."""
+    """Lock a typed run folder, restore a relaunch's saved config or refuse it, before Hydra writes."""
     import sys
 
     from runners import launch
@@ -37,9 +34,7 @@ def main() -> None:
     with preempt.exit_quietly(), user_errors(), launch.guard(sys.argv[1:]) as args:   # the typed folder locked,
         sys.argv[1:] = args                                     # a refusal undone (runners.launch)
         hydra_main()
-        code = launch.sweep_summary()   # a sweep whose jobs failed: each named, and a failed exit
-    if code:
-        raise SystemExit(code)
+        launch.end_of_sweep()   # a sweep whose jobs failed: each named, and a failed exit
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="run", version_base="1.3")
@@ -50,9 +45,8 @@ def hydra_main(cfg: DictConfig) -> None:
     from runners import launch
     from runners.train import train
 
-    hc = HydraConfig.get()
-    job = launch.sweep_job(hc.runtime.output_dir, hc.mode == RunMode.MULTIRUN)   # a refused job: the others run
-    with preempt.stop_on_signals(), user_errors(), job:   # a stop signal: checkpoint, exit (trackrl_core.preempt)
+    hc = HydraConfig.get()   # a stop signal: checkpoint, exit (trackrl_core.preempt); a refused sweep job: the others run
+    with preempt.stop_on_signals(), user_errors(), launch.sweep_job(hc.runtime.output_dir, hc.mode == RunMode.MULTIRUN):
         result = train(cfg, run_dir=hc.runtime.output_dir)
         if result.artifact is None:  # a torchrun rank != 0: rank 0 wrote the files
             return
