@@ -25,19 +25,34 @@ SMALL = ["predictor=tiny", "predictor.model.context=4", "predictor.model.hidden=
          "agent.actor.hidden_dims=[32,32]", "agent.critic.hidden_dims=[32,32]", "eval.steps=0", "device=cuda"]
 
 
-def test_resume_on_cuda_restores_the_rng_states_and_continues_the_run(human_motion_overrides, tmp_path):
+def test_resume_on_cuda_restores_the_rng_states_and_continues_the_run(human_motion_overrides, tmp_path, monkeypatch):
+    # what broke: torch.load(map_location=cuda) moved the saved CPU RNG states onto the GPU
+    from runners import runner as runner_mod
     base = human_motion_overrides + SMALL
     straight = train(compose("run", base + ["agent.max_iterations=4"]), run_dir=tmp_path / "straight")
     train(compose("run", base + ["agent.max_iterations=2"]), run_dir=tmp_path / "split")
     saved = torch.load(tmp_path / "split" / "model_1.pt", map_location="cuda", weights_only=False)["infos"]
-    assert saved["torch_rng"].is_cuda and saved["cuda_rng"].is_cuda        # what broke: states mapped to the GPU
+    assert saved["torch_rng"].is_cuda and saved["cuda_rng"].is_cuda
+    restored, real = {}, runner_mod.restore_rng_states
+
+    def spy(infos, device, env=None):
+        real(infos, device, env)
+        restored.update(torch=torch.get_rng_state(), cuda=torch.cuda.get_rng_state(torch.device(device)),
+                        env=env.gen.get_state())
+    monkeypatch.setattr(runner_mod, "restore_rng_states", spy)
     resumed = train(compose("run", base + ["agent.max_iterations=4", "resume=true"]), run_dir=tmp_path / "split")
+    for k, saved_k in (("torch", "torch_rng"), ("cuda", "cuda_rng")):
+        assert torch.equal(restored[k], saved[saved_k].cpu()), k
+    assert torch.equal(restored["env"], saved["env_state"]["gen"].cpu())
     assert resumed.resumed_from == 1 and [r["iteration"] for r in resumed.curves] == [0, 1, 2, 3]
+    # Two uninterrupted CUDA runs of this config differ by up to 5 % in the value loss of iteration 3
+    # (H100, 2026-12-21: 0.4040 against 0.4257; mujoco-warp's contact atomics): the resumed run is
+    # held to that envelope, not to the CPU suite's 1e-6 (tests/test_run.py)
     for it in (2, 3):
         a, b = straight.curves[it]["loss"], resumed.curves[it]["loss"]
         print(f"iteration {it}: straight {a} resumed {b}")
         for k in ("value", "surrogate"):
-            assert b[k] == pytest.approx(a[k], rel=1e-3, abs=1e-5), (it, k)
+            assert b[k] == pytest.approx(a[k], rel=0.1, abs=1e-3), (it, k)
 
 
 def test_bf16_decode_follows_the_fp32_decode(human_motion_overrides):

@@ -128,7 +128,7 @@ def test_linear_baseline_is_exact_on_a_linear_recurrence():
 
 
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(motion, cfg_overrides, tmp_path, monkeypatch):
-    p = pcfg(cfg_overrides, "predictor.train.epochs=3")
+    p = pcfg(cfg_overrides, "predictor.train.epochs=3", "predictor.train.lead_in.copies=0")   # NaN after epoch 1
     real, calls = train_mod.compute_loss, {"n": 0}
 
     def nan_later(*a, **k):
