@@ -1,97 +1,3 @@
-artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
-source:
-  name: synthetic
-  root: ${oc.env:TRACKRL_DATA,outputs/data}/synthetic
-  camera: master
-  fps: 30
-  generator:
-    seed: 0
-    num_sequences: 200
-    num_subjects: 10
-    object_ids: null
-    max_distractors: 3
-    left_fraction: 0.1
-    flipped_tag_fraction: 0.3
-    gap_probability: 0.3
-    long_gap_probability: 0.05
-    noise_mm:
-    - 0.0
-    - 1.5
-    label_cameras: 1
-preprocess:
-  fps: 20
-  max_gap: 5
-  long_gap: split
-  min_frames: 10
-  left_hand: mirror
-  points_seed: 0
-  viz_sequences: 3
-  split:
-    by: subject
-    val_fraction: 0.1
-    seed: 0
-predictor:
-  model:
-    context: 8
-    layers: 2
-    heads: 2
-    hidden: 64
-    mlp_ratio: 2
-    pointnet:
-    - 32
-    - 64
-    max_objects: 5
-    num_points: 100
-    vocab: 22
-    position: relative
-    max_timestep: 256
-    output: delta
-  train:
-    epochs: 60
-    checkpoint_every: 5
-    select: best_val
-    patience: 500
-    batch_size: 32
-    window: 32
-    lr: 0.001
-    weight_decay: 0.01
-    warmup_steps: 50
-    min_lr_ratio: 0.05
-    grad_clip: 1.0
-    loss: mse
-    input_noise: 0.001
-    cloud_noise: 0.0
-    random_distractors: 0
-    object_subsample: null
-    rotate_z: 0.3
-    translate_xy: 0.05
-    bf16: true
-    seed: 0
-  eval:
-    horizons:
-    - 5
-    - 10
-    - 20
-    stride: 4
-    batch_size: 256
-    viz_sequences: 3
-    guidance:
-      horizons:
-      - 10
-      - 20
-      - 40
-      offsets_mm:
-      - 20
-      - 50
-      lags:
-      - 0.5
-      lift_steps: 10
-      lift_mm: 10.0
-      reach_mm: 30.0
-      rise_mm: 20.0
-      window: false
-      hold_steps: 100
-      seed: 0
 task:
   num_points: 100
   cloud_seed: 0
@@ -171,6 +77,7 @@ task:
       weight: 200.0
 robot:
   name: allegro
+  module: envs.robots.allegro
   base_pos:
   - -0.45
   - 0.0
@@ -297,15 +204,17 @@ reward:
   scale: 0.1
   task_weight: 1.0
   task_terms: ${task.task_terms}
+  commands:
+    pi_h:
+      artifact: null
+      dtype: auto
   terms:
     track:
-      func: runners.tracking:TrackingReward
+      func: envs.rewards:track
       weight: 100.0
       params:
-        artifact: null
+        command: pi_h
         norm: l2sq
-        scale: 1.0
-        dtype: auto
     energy_arm:
       func: envs.rewards:joint_speed_l1
       weight: -0.003
@@ -316,14 +225,159 @@ reward:
       weight: -0.0003
       params:
         part: hand
+num_envs: 4096
+device: cuda
+seed: 0
+episode_length: 600
+artifacts_dir: ${oc.env:TRACKRL_ARTIFACTS,outputs/artifacts}
+source:
+  name: synthetic
+  root: ${oc.env:TRACKRL_DATA,outputs/data}/synthetic
+  camera: master
+  fps: 30
+  generator:
+    seed: 0
+    num_sequences: 200
+    num_subjects: 10
+    object_ids: null
+    max_distractors: 3
+    left_fraction: 0.1
+    flipped_tag_fraction: 0.3
+    gap_probability: 0.3
+    long_gap_probability: 0.05
+    noise_mm:
+    - 0.0
+    - 1.5
+    label_cameras: 1
+preprocess:
+  fps: 20
+  max_gap: 5
+  long_gap: split
+  min_frames: 10
+  left_hand: mirror
+  points_seed: 0
+  viz_sequences: 3
+  split:
+    by: subject
+    val_fraction: 0.1
+    seed: 0
+predictor:
+  model:
+    context: 8
+    layers: 2
+    heads: 2
+    hidden: 64
+    mlp_ratio: 2
+    pointnet:
+    - 32
+    - 64
+    max_objects: 5
+    num_points: 100
+    vocab: 22
+    position: relative
+    max_timestep: 256
+    output: delta
+  train:
+    epochs: 20
+    checkpoint_every: 5
+    select: best_val
+    patience: 500
+    batch_size: 32
+    window: 32
+    lr: 0.001
+    weight_decay: 0.01
+    warmup_steps: 50
+    min_lr_ratio: 0.05
+    grad_clip: 1.0
+    loss: mse
+    input_noise: 0.001
+    cloud_noise: 0.0
+    random_distractors: 0
+    object_subsample: null
+    rotate_z: 0.3
+    translate_xy: 0.05
+    bf16: true
+    seed: 0
+    lead_in:
+      copies: 4
+      distance_m:
+      - 0.1
+      - 0.6
+      pause_steps:
+      - 0
+      - 40
+      retreat_fraction: 0.3
+      retreat_m:
+      - 0.05
+      - 0.2
+      speed_mps:
+      - 0.15
+      - 0.5
+      shape_noise_m:
+      - 0.0
+      - 0.08
+      lift_mm: 10.0
+      seed: 0
+  eval:
+    horizons:
+    - 5
+    - 10
+    - 20
+    stride: 4
+    batch_size: 256
+    viz_sequences: 3
+    guidance:
+      horizons:
+      - 10
+      - 20
+      - 40
+      offsets_mm:
+      - 20
+      - 50
+      lags:
+      - 0.5
+      lift_steps: 10
+      lift_mm: 10.0
+      reach_mm: 30.0
+      rise_mm: 20.0
+      window: false
+      hold_steps: 100
+      seed: 0
+    guidance_far:
+      distances_m:
+      - 0.15
+      - 0.3
+      - 0.5
+      rollouts: 64
+      steps: 60
+      reach_mm: 30.0
+      away_speed: 0.05
+      robot_shape:
+      - - -0.1842
+        - -0.0961
+        - -0.1001
+      - - 0.046
+        - -0.0249
+        - 0.025
+      - - 0.046
+        - 0.0186
+        - 0.025
+      - - 0.046
+        - 0.0403
+        - 0.025
+      - - 0.046
+        - 0.0621
+        - 0.025
+      ablations: true
+      seed: 0
 agent:
   num_steps_per_env: 10
-  max_iterations: 70
-  max_minutes: null
-  save_interval: 1000000
+  max_iterations: 1000000
+  max_minutes: 5.3
+  save_interval: 25
   check_for_nan: true
   init_at_random_ep_len: true
-  minibatch_size: 640
+  minibatch_size: 8192
   logger: tensorboard
   obs_groups:
     actor:
@@ -389,13 +443,17 @@ agent:
     optimizer: adam
     normalize_advantage_per_mini_batch: false
     bounds_loss_coef: 0.0
+    use_mixed_precision: true
 speed:
   per_step_checks: false
-  pi_h_graph: false
+  pi_h_decoder: fused
+  pi_h_graph: auto
+  pi_h_attention: sdpa
+  pi_h_compile: null
   pi_h_prefetch: false
-  fused_adam: false
-  compile: null
-  pool_first: false
+  fused_adam: auto
+  compile: auto
+  pool_first: auto
   share_pointnet: false
 render:
   width: 640
@@ -415,14 +473,10 @@ render:
     prediction_radius: 0.007
     rewarded_only: true
   tensorboard_width: 320
-device: cpu
-seed: 1
-num_envs: 128
-episode_length: 200
-resume: auto
+resume: true
 profile: false
 eval:
-  steps: 0
+  steps: 200
   worlds: 2
 video: false
 video_interval: 50

@@ -1,0 +1,9 @@
+- scale=gpu
+- reward=dense_reach
+- num_envs=4096
+- agent.max_iterations=1000000
+- agent.max_minutes=11
+- agent.save_interval=25
+- resume=true
+- agent.minibatch_size=8192
+- seed=0
