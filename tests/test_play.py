@@ -269,10 +269,11 @@ def test_resume_auto_continues_a_checkpoint_written_with_the_old_reward_keys(tmp
 
 
 def test_the_kept_model_saved_with_the_old_reward_keys_still_plays(tmp_path):
-    # models/grasp_lift-allegro-ours/.hydra/config.yaml names the tracking term of before the Π_h command
+    # the reward=ours model kept on 2026-12-18 (tests/data/): its .hydra/config.yaml names the
+    # tracking term of before the Π_h command
     from runners.saved_config import OLD_TRACKING_TERM
 
-    folder = Path(__file__).resolve().parents[1] / "models" / "grasp_lift-allegro-ours"
+    folder = Path(__file__).resolve().parent / "data" / "kept_ours_2026-12-18"
     assert OLD_TRACKING_TERM in (folder / ".hydra" / "config.yaml").read_text()
     result = play(compose("play", [f"run={folder}", "steps=5", "video=false", "device=cpu"]), out_dir=tmp_path)
     s = result.summary

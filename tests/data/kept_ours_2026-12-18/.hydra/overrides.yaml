@@ -1,0 +1,10 @@
+- reward=ours
+- device=cpu
+- predictor=tiny
+- num_envs=128
+- episode_length=200
+- seed=1
+- agent.max_iterations=70
+- agent.save_interval=1000000
+- agent.minibatch_size=640
+- eval.steps=0
