@@ -48,7 +48,8 @@ import torch
 import torch.nn.functional as F
 
 from trackrl_core.errors import ConfigError
-from predictor.model import NUM_FINGERTIPS, Predictor
+from predictor.incremental import check_step_inputs
+from predictor.model import Predictor
 
 ATTENTION = ("sdpa", "reduce")
 COMPILE_MODES = ("default", "max-autotune-no-cudagraphs")   # the graph is ours: no inductor CUDA graphs
@@ -157,12 +158,7 @@ class FusedDecoder:
              label: torch.Tensor) -> torch.Tensor:
         """One control step for all worlds -> predicted next fingertips [N, 5, 3] (float32)."""
         m, n = self.model, self.num_envs
-        if keypoints.shape != (n, NUM_FINGERTIPS, 3):
-            raise ConfigError(f"step: keypoints of shape {tuple(keypoints.shape)}, expected ({n}, 5, 3)")
-        if clouds.dim() != 4 or clouds.shape[0] != n or clouds.shape[-1] != 3:
-            raise ConfigError(f"step: clouds of shape {tuple(clouds.shape)}, expected ({n}, O, P, 3)")
-        if object_mask.shape != clouds.shape[:2]:
-            raise ConfigError(f"step: object_mask of shape {tuple(object_mask.shape)}, expected {tuple(clouds.shape[:2])}")
+        check_step_inputs(n, keypoints, clouds, object_mask)
         if self.check_labels:   # a host sync: speed.per_step_checks
             m.check_label(label)
         clouds, object_mask = m.pad_objects(clouds.float(), object_mask.bool(), self.O)

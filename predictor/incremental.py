@@ -38,6 +38,16 @@ from trackrl_core.errors import ConfigError
 from predictor.model import NUM_FINGERTIPS, Predictor
 
 
+def check_step_inputs(n: int, keypoints: torch.Tensor, clouds: torch.Tensor, object_mask: torch.Tensor) -> None:
+    """The shapes a decoder's ``step`` takes for ``n`` worlds (one ConfigError naming the bad one)."""
+    if keypoints.shape != (n, NUM_FINGERTIPS, 3):
+        raise ConfigError(f"step: keypoints of shape {tuple(keypoints.shape)}, expected ({n}, 5, 3)")
+    if clouds.dim() != 4 or clouds.shape[0] != n or clouds.shape[-1] != 3:
+        raise ConfigError(f"step: clouds of shape {tuple(clouds.shape)}, expected ({n}, O, P, 3)")
+    if object_mask.shape != clouds.shape[:2]:
+        raise ConfigError(f"step: object_mask of shape {tuple(object_mask.shape)}, expected {tuple(clouds.shape[:2])}")
+
+
 class IncrementalPredictor:
     def __init__(self, model: Predictor, num_envs: int, device: str | torch.device = "cpu",
                  dtype: torch.dtype = torch.float32, mode: str = "cached", check_labels: bool = True,
@@ -104,12 +114,7 @@ class IncrementalPredictor:
              label: torch.Tensor) -> torch.Tensor:
         """One control step for all worlds -> predicted next fingertips [N, 5, 3] (float32)."""
         m, n = self.model, self.num_envs
-        if keypoints.shape != (n, NUM_FINGERTIPS, 3):
-            raise ConfigError(f"step: keypoints of shape {tuple(keypoints.shape)}, expected ({n}, 5, 3)")
-        if clouds.dim() != 4 or clouds.shape[0] != n or clouds.shape[-1] != 3:
-            raise ConfigError(f"step: clouds of shape {tuple(clouds.shape)}, expected ({n}, O, P, 3)")
-        if object_mask.shape != clouds.shape[:2]:
-            raise ConfigError(f"step: object_mask of shape {tuple(object_mask.shape)}, expected {tuple(clouds.shape[:2])}")
+        check_step_inputs(n, keypoints, clouds, object_mask)
         if self.check_labels:
             m.check_label(label)
         kp = keypoints.float()
