@@ -279,17 +279,15 @@ class TrackEnv(VecEnv):
         self._reset(torch.arange(self.num_envs, device=self.device))
 
     def resume_state(self) -> dict:
-        """What a checkpoint keeps of the env (``restore_resume_state``): the reset generator as it was
-        before the latest reset, and the pre-grasp curriculum's success average. Mid-episode world
-        states are not kept (Π_h's KV cache alone is GBs at 16k worlds): a resumed run restarts every
-        world from a reset, drawn as the latest reset drew its worlds."""
+        """What a checkpoint keeps: the reset generator before the latest reset and the pre-grasp
+        curriculum's average. Not the worlds (Π_h's KV cache alone is GBs at 16k): a resumed run
+        restarts them from a reset, drawn as the latest reset drew its worlds."""
         return {"gen": self._gen_before_reset, "pregrasp_success_home":
                 None if self.pregrasp is None else self.pregrasp.success_home}
 
     def restore_resume_state(self, state: dict) -> None:
-        """Restore ``resume_state()`` (any device it was mapped to); the caller then resets every world
-        (``reset_all``): a run checkpointed when all its worlds had just reset continues as if
-        uninterrupted."""
+        """Restore ``resume_state()`` (mapped to any device); the caller then calls ``reset_all``: a run
+        checkpointed when all its worlds had just reset continues as if uninterrupted."""
         self.gen.set_state(state["gen"].to("cpu", torch.uint8))   # generator states are CPU byte tensors
         if self.pregrasp is not None and state.get("pregrasp_success_home") is not None:
             self.pregrasp.success_home = float(state["pregrasp_success_home"])
