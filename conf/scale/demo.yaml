@@ -1,6 +1,7 @@
 # @package _global_
-# The embedded CPU demo (`make demo`): tiny Π_h, 16 worlds, a short PPO run (2-core box: ~1 min of
-# PPO after stages 1-2; measured 4.5 min end to end from empty artifact folders with 8 worlds x 20 it).
+# The embedded CPU demo (`make demo`): tiny Π_h, 16 worlds, a short PPO run (2-core box, empty
+# artifact folders, another job beside it: stage 1 11 s, stage 2 16.5 min — 2400 steps on the clips and
+# their lead-ins — and stage 3 42 s; benchmarks/RESULTS.md).
 defaults:
   - override /predictor: tiny
 num_envs: 16
