@@ -34,13 +34,14 @@ class Case:
     stage: str
     kind: str                      # the class of bad input
     args: Callable | list = field(default_factory=list)
-    expect: str = "error"          # error | handled | stopped (exit 130 after a Ctrl-C, names printed)
+    expect: str = "error"          # error | handled | either (error or handled) | stopped (exit status, names)
     names: tuple = ()              # what a clear error must mention
     check: Callable | None = None  # (work, process) -> (ok, why) for expect=handled
     setup: Callable | None = None
     after: Callable | None = None  # (work) -> (ok, why): e.g. the run's record left untouched
     base: str = "synthetic"
     command: Callable | None = None  # (work) -> CompletedProcess: a command run its own way (signals, a full disk)
+    status: int = 130              # expect=stopped: the exit status (128 + the signal: SIGINT 130, SIGTERM 143)
 
 
 class Work:
