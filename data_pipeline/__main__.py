@@ -5,11 +5,16 @@ import sys
 import hydra
 
 from data_pipeline.build import build_human_motion
-from trackrl_core.stage import CONF_DIR, check_run_dir, user_errors
+from trackrl_core.stage import CONF_DIR, check_run_dir, note_output_dir, refusal_leaves, user_errors
 
 
 def main() -> None:
     """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
+    with refusal_leaves(sys.argv[1:]):   # a refused launch: no folder or record of it left
+        _launch()
+
+
+def _launch() -> None:
     with user_errors():
         check_run_dir(sys.argv[1:], "data_pipeline")
     from trackrl_core.preempt import exit_quietly
@@ -20,6 +25,7 @@ def main() -> None:
 
 @hydra.main(config_path=str(CONF_DIR), config_name="data_pipeline", version_base="1.3")
 def hydra_main(cfg) -> None:
+    note_output_dir()
     with user_errors():
         build_human_motion(cfg)
 

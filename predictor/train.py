@@ -19,11 +19,16 @@ from hydra.core.hydra_config import HydraConfig
 
 from trackrl_core import preempt
 from predictor.build import predictor_artifact
-from trackrl_core.stage import CONF_DIR, check_run_dir, user_errors
+from trackrl_core.stage import CONF_DIR, check_run_dir, note_output_dir, refusal_leaves, user_errors
 
 
 def main() -> None:
     """Refuse an unwritable hydra.run.dir before Hydra fails on it with a traceback."""
+    with refusal_leaves(sys.argv[1:]):   # a refused launch: no folder or record of it left
+        _launch()
+
+
+def _launch() -> None:
     with user_errors():
         check_run_dir(sys.argv[1:], "predictor_train")
     from trackrl_core.preempt import exit_quietly
@@ -34,6 +39,7 @@ def main() -> None:
 
 @hydra.main(config_path=str(CONF_DIR), config_name="predictor_train", version_base="1.3")
 def hydra_main(cfg) -> None:
+    note_output_dir()
     with preempt.stop_on_signals(), user_errors():
         predictor_artifact(cfg, tb_dir=Path(HydraConfig.get().runtime.output_dir) / "tensorboard")
 

@@ -287,3 +287,36 @@ def test_the_benchmarks_fault_section_classifies_a_command(tmp_path):
     p = run_command(case.stage, work.args(case))
     assert classify(case, p, work)[0] == "clear error" and p.returncode == 2
     assert not (tmp_path / "runs").exists()               # refused before Hydra made the run folder
+
+
+@pytest.mark.parametrize("module,bad", [("predictor.train", "predictor.train.lead_in.copies=-1"),
+                                        ("data_pipeline", "preprocess.min_frames=1")])
+def test_a_refused_stage_1_or_2_launch_leaves_its_run_folder_as_it_was(tmp_path, module, bad):
+    """A refusal after Hydra wrote its record: a new folder is removed, an earlier launch's record put back."""
+    env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
+    new = tmp_path / "new"
+    p = subprocess.run([sys.executable, "-m", module, f"artifacts_dir={tmp_path / 'art'}", bad,
+                        f"hydra.run.dir={new}"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "Traceback" not in p.stderr and bad.split("=")[0] in p.stderr
+    assert not new.exists(), sorted(os.listdir(new))
+    old = tmp_path / "old"
+    (old / ".hydra").mkdir(parents=True)
+    (old / ".hydra" / "config.yaml").write_text("an earlier launch's record\n")
+    os.utime(old / ".hydra" / "config.yaml", ns=(10**18, 10**18))
+    p = subprocess.run([sys.executable, "-m", module, f"artifacts_dir={tmp_path / 'art'}", bad,
+                        f"hydra.run.dir={old}"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2
+    assert sorted(q.name for q in old.rglob("*")) == [".hydra", "config.yaml"]
+    assert (old / ".hydra" / "config.yaml").read_text() == "an earlier launch's record\n"
+    assert (old / ".hydra" / "config.yaml").stat().st_mtime_ns == 10**18
+
+
+def test_far_guidance_robot_shape_rows_are_points_of_three_numbers():
+    from trackrl_core.errors import ConfigError
+    from trackrl_core.validation import validate
+
+    validate(compose("predictor_train", ["predictor=tiny"]), ("predictor",))   # the default: five [x, y, z]
+    for bad in ("[[0,0],[0,0],[0,0],[0,0],[0,0]]", "[[0,0,nan],[0,0,0],[0,0,0],[0,0,0],[0,0,0]]"):
+        with pytest.raises(ConfigError, match="robot_shape.*x, y, z"):
+            validate(compose("predictor_train", ["predictor=tiny", f"predictor.eval.guidance_far.robot_shape={bad}"]),
+                     ("predictor",))

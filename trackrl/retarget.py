@@ -12,7 +12,7 @@ from __future__ import annotations
 import hydra
 
 from runners.retarget import retargeted_artifact, summary
-from trackrl_core.stage import CONF_DIR, setup_torch, user_errors
+from trackrl_core.stage import CONF_DIR, note_output_dir, refusal_leaves, setup_torch, user_errors
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="retarget", version_base="1.3")
@@ -21,6 +21,7 @@ def hydra_main(cfg) -> None:
     from trackrl_core.devices import resolve_device
     from trackrl_core.validation import validate
 
+    note_output_dir()
     with user_errors():
         validate(cfg, RETARGET_COMMAND)   # every value typed and in range before stage 1 or the IK runs
         device = resolve_device(str(cfg["device"]))   # device=cuda without CUDA: one line, not a traceback
@@ -41,7 +42,7 @@ def main() -> None:
         check_internal_choices(sys.argv[1:], "retarget")
     from trackrl_core.preempt import exit_quietly
 
-    with exit_quietly():   # a Ctrl-C while exiting: ignored (trackrl_core.preempt)
+    with exit_quietly(), refusal_leaves(sys.argv[1:]):   # a Ctrl-C while exiting: ignored; a refusal: no record
         hydra_main()
 
 

@@ -194,7 +194,7 @@ PREDICTOR = [
     Fs(f"{_L}.retreat_m", 0.0, length=2, ordered=True), Fs(f"{_L}.speed_mps", 0.0, length=2, ordered=True, lo_open=True),
     Fs(f"{_L}.shape_noise_m", 0.0, length=2, ordered=True), Pos(f"{_L}.lift_mm"), Seed(f"{_L}.seed"),
     Fs(f"{_GF}.distances_m", 0.0, min_length=1, lo_open=True), I(f"{_GF}.rollouts", 1), I(f"{_GF}.steps", 1),
-    Pos(f"{_GF}.reach_mm"), F(f"{_GF}.away_speed", 0.0), Rule(f"{_GF}.robot_shape", "list", length=5),
+    Pos(f"{_GF}.reach_mm"), F(f"{_GF}.away_speed", 0.0), Rule(f"{_GF}.robot_shape", "points", length=5),
     B(f"{_GF}.ablations"), Seed(f"{_GF}.seed"),
 ]
 

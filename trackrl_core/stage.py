@@ -180,3 +180,52 @@ def _declared(name: str) -> bool:
         if rp == parts or (star is not None and len(parts) > star and parts[:star] == rp[:star]):
             return True
     return False
+
+
+_output_dir: list[Path] = []   # the Hydra run folder of this launch (noted by the stage's hydra_main)
+
+
+def note_output_dir() -> None:
+    """Inside a stage's ``@hydra.main``: remember the run folder Hydra made, for :func:`refusal_leaves`."""
+    from hydra.core.hydra_config import HydraConfig
+
+    _output_dir.append(Path(HydraConfig.get().runtime.output_dir))
+
+
+def _hydra_files(folder: Path) -> dict[Path, tuple[bytes, int]]:
+    """What Hydra writes into a run folder on a launch: ``.hydra/*.yaml`` and the job's log."""
+    files = [*folder.glob(".hydra/*"), *folder.glob("*.log")] if folder.is_dir() else []
+    return {p: (p.read_bytes(), p.stat().st_mtime_ns) for p in files if p.is_file()}
+
+
+@contextlib.contextmanager
+def refusal_leaves(args: Sequence[str]) -> Iterator[None]:
+    """Around a stage's Hydra launch: a refused launch (exit status 2) leaves its run folder as it was —
+    Hydra's record and log of the launch removed, or the earlier launch's put back (bytes and mtime) —
+    so that the folder is not left holding a config nobody ran. Stages 1-2 and ``trackrl.retarget``
+    (``trackrl.run`` keeps its run's record itself: :func:`runners.launch.undo_refused`)."""
+    typed = [override_value(a) for a in args if a.partition("=")[0].lstrip("+") == "hydra.run.dir"]
+    existed = Path(typed[-1]).absolute() if typed else None
+    before = _hydra_files(existed) if existed else {}
+    was_dir = bool(existed and existed.is_dir())
+    try:
+        yield
+    except SystemExit as e:
+        folder = _output_dir[-1].absolute() if _output_dir else existed
+        if e.code == 2 and folder is not None:
+            _restore(folder, before, was_dir and folder == existed)
+        raise
+
+
+def _restore(folder: Path, before: dict[Path, tuple[bytes, int]], was_dir: bool) -> None:
+    for p in _hydra_files(folder):
+        if p in before:
+            p.write_bytes(before[p][0])
+            os.utime(p, ns=(before[p][1], before[p][1]))
+        else:
+            p.unlink(missing_ok=True)
+    hydra_dir = folder / ".hydra"
+    if hydra_dir.is_dir() and not any(hydra_dir.iterdir()):
+        hydra_dir.rmdir()
+    if not was_dir and folder.is_dir() and not any(folder.iterdir()):
+        folder.rmdir()

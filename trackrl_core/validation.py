@@ -85,7 +85,8 @@ def _in_range(v: float, rule: Rule) -> bool:
 def _expected(rule: Rule) -> str:
     kind = {"int": "an integer", "float": "a finite number", "bool": "true or false", "str": "a non-empty string",
             "ints": "a list of integers", "floats": "a list of finite numbers", "strs": "a list of strings",
-            "list": "a list", "map": "a mapping"}.get(rule.kind)
+            "list": "a list", "points": "a list of [x, y, z] points (finite numbers)",
+            "map": "a mapping"}.get(rule.kind)
     if rule.kind == "choice":
         text = "one of " + ", ".join(str(c).lower() if isinstance(c, bool) else str(c) for c in rule.choices)
     else:
@@ -109,7 +110,7 @@ def check_value(rule: Rule, path: str, v: Any) -> str | None:
     ok = True
     if rule.kind in ("int", "float"):
         ok = _number(v, rule.kind == "int") and _in_range(float(v), rule)
-    elif rule.kind in ("ints", "floats", "strs", "list"):
+    elif rule.kind in ("ints", "floats", "strs", "list", "points"):
         ok = (isinstance(v, list) and (rule.length is None or len(v) == rule.length) and len(v) >= rule.min_length
               and all(_element(x, rule) for x in v))
     elif rule.kind == "map":
@@ -126,6 +127,8 @@ def check_value(rule: Rule, path: str, v: Any) -> str | None:
 def _element(x: Any, rule: Rule) -> bool:
     if rule.kind == "strs":
         return isinstance(x, str) and x != ""
+    if rule.kind == "points":
+        return isinstance(x, list) and len(x) == 3 and all(_number(c, False) and math.isfinite(c) for c in x)
     return rule.kind == "list" or (_number(x, rule.kind == "ints") and _in_range(float(x), rule))
 
 
