@@ -66,7 +66,7 @@ class Work:
         extra = case.args(self) if callable(case.args) else list(case.args)
         mine = {a.split("=", 1)[0] for a in extra}
         out = [a for a in self.common(case.stage, case.base) if a.split("=", 1)[0] not in mine] + extra
-        if not any(a.startswith("hydra.run.dir=") for a in out):
+        if case.stage != "play" and not any(a.startswith("hydra.run.dir=") for a in out):   # play writes none
             sub = "runs" if case.stage == "run" else "hydra"
             slug = "".join(ch if ch.isalnum() else "_" for ch in case.name)   # no '=' in an override's value
             out.append(f"hydra.run.dir={self.folder / sub / slug}")

@@ -320,3 +320,15 @@ def test_far_guidance_robot_shape_rows_are_points_of_three_numbers():
         with pytest.raises(ConfigError, match="robot_shape.*x, y, z"):
             validate(compose("predictor_train", ["predictor=tiny", f"predictor.eval.guidance_far.robot_shape={bad}"]),
                      ("predictor",))
+
+
+@pytest.mark.parametrize("bad,named", [("agent.logger=wandbb", "agent.logger='wandbb'"),
+                                       ("render.world=4", "render.world=4")])
+def test_values_rsl_rl_or_the_video_would_fail_on_late_are_refused_at_composition(bad, named):
+    from trackrl_core.config_schema import STAGE3
+    from trackrl_core.errors import ConfigError
+    from trackrl_core.validation import validate
+
+    validate(compose("run", ["scale=smoke", "render.world=3"]), STAGE3)   # world 3 of 4: fine
+    with pytest.raises(ConfigError, match=named.replace(".", r"\.").replace("'", "'?")):
+        validate(compose("run", ["scale=smoke", bad]), STAGE3)

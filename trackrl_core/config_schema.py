@@ -124,7 +124,7 @@ ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "soft
 AGENT = [
     I("agent.num_steps_per_env", 1), I("agent.max_iterations", 1), F("agent.max_minutes", 0.0, null=True),
     I("agent.save_interval", 1), B("agent.check_for_nan"), B("agent.init_at_random_ep_len"),
-    I("agent.minibatch_size", 1), S("agent.logger"),
+    I("agent.minibatch_size", 1), C("agent.logger", "tensorboard", "wandb", "neptune"),
     *[r for m in _MODEL for r in (
         S(f"agent.{m}.class_name"), Is(f"agent.{m}.hidden_dims", 1, min_length=1),
         C(f"agent.{m}.activation", *ACTIVATIONS), B(f"agent.{m}.obs_normalization"),

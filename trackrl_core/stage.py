@@ -212,7 +212,7 @@ def refusal_leaves(args: Sequence[str]) -> Iterator[None]:
         yield
     except SystemExit as e:
         folder = _output_dir[-1].absolute() if _output_dir else existed
-        if e.code == 2 and folder is not None:
+        if e.code in (1, 2) and folder is not None:   # refused (2) or by Hydra itself (1); not a stop (128+n)
             _restore(folder, before, was_dir and folder == existed)
         raise
 

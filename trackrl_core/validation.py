@@ -250,6 +250,9 @@ def _cross_checks(c: dict, groups: set[str]) -> list[str]:
     if "run" in groups and _ints(c.get("eval", {}).get("worlds"), c.get("num_envs")):
         if c["eval"]["worlds"] > c["num_envs"]:
             out.append(f"eval.worlds={c['eval']['worlds']}: expected <= num_envs ({c['num_envs']})")
+    world = (c.get("render") or {}).get("world")
+    if "render" in groups and groups & {"run", "play"} and _ints(world, c.get("num_envs")) and world >= c["num_envs"]:
+        out.append(f"render.world={world}: expected < num_envs ({c['num_envs']}), the world the videos draw")
     task = c.get("task") or {}
     agent = c.get("agent") or {}
     if {"agent", "task"} <= groups and _ints(task.get("num_points")):   # PointNet reshapes by num_points
