@@ -56,8 +56,9 @@ def _stage_file(stage: str, name: str, spoil=None):
 
 def _empty(w: Work) -> Path:
     p = w.folder / "files" / "empty.mcap"
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_bytes(b"")
+    if not p.exists():
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(b"")
     return p
 
 
@@ -208,12 +209,12 @@ HELDOUT_COMMANDS = [
     Case("mcap_check a checkpoint", "mcap_check", K,
          command=_py("trackrl.mcap_check", lambda w: [str(w.base_run / "model_1.pt")]), names=("model_1.pt",)),
     Case("mcap_check an empty file", "mcap_check", K, command=_py("trackrl.mcap_check", lambda w: [str(_empty(w))]),
-         names=("empty.mcap",)),
+         setup=_empty, names=("empty.mcap",)),
     Case("mcap_check a folder", "mcap_check", K, command=_py("trackrl.mcap_check", lambda w: [str(w.base_run)]),
          names=(str("base"),)),
     Case("mcap_check truncated predictor", "mcap_check", K,
          command=_py("trackrl.mcap_check", lambda w: [str(_stage_file("predictor", "cut_p.mcap", truncate)(w))]),
-         names=("cut_p.mcap",)),
+         setup=_stage_file("predictor", "cut_p.mcap", truncate), names=("cut_p.mcap",)),
 ]
 
 HELDOUT_FILES = [
