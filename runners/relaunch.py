@@ -82,16 +82,17 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
     mode = _value(args, "resume")
     if mode is not None and mode.lower() == "false":
         return args                                  # start over in this folder, with the config as typed
-    from omegaconf import OmegaConf
 
     from runners.saved_config import current, current_override   # a run saved before today's keys
     from trackrl_core.config_schema import STAGE3
     from trackrl_core.stage import compose
     from trackrl_core.validation import validate
 
-    saved_overrides = []
-    if (record / "overrides.yaml").is_file():
-        saved_overrides = [current_override(str(o)) for o in OmegaConf.load(record / "overrides.yaml")]
+    if not (record / "overrides.yaml").is_file():   # without it the defaults would pass for the run's values
+        raise ConfigError(f"cannot relaunch {run_dir}: its saved record {record / 'overrides.yaml'} is missing (the "
+                          f"command line the run was launched with); put it back, or choose another hydra.run.dir. "
+                          f"Nothing was written")
+    saved_overrides = [current_override(str(o)) for o in _load(record / "overrides.yaml", run_dir)]
     typed = [a for a in args if not override_key(a).startswith("hydra.")]
     typed_keys = {override_key(a) for a in typed}
     # a saved resume= said how that launch treated the folder, not what this one should: restored, a
@@ -104,7 +105,7 @@ def restore_run_overrides(args: list[str], log=print) -> list[str]:
         composed = compose("run", search + combined)
     except Exception as e:  # Hydra's own refusal (an unknown group or key): one line
         raise ConfigError(f"cannot relaunch {run_dir}: {str(e).splitlines()[0]}") from None
-    saved = comparable(current(_resolved(OmegaConf.load(record / "config.yaml"))))
+    saved = comparable(current(_resolved(_load(record / "config.yaml", run_dir))))
     changed = differences(comparable(_resolved(composed)), saved)
     changed = [k for k in changed if k.split(".")[0] not in FREE_KEYS]
     if changed and not (mode is not None and mode.lower() == "true"):
@@ -131,3 +132,15 @@ def _saved_searchpath(record: Path) -> list[str]:
         return []
     saved = OmegaConf.select(OmegaConf.load(record / "hydra.yaml"), "hydra.overrides.hydra", default=None) or []
     return [str(o) for o in saved if override_key(str(o)) == SEARCHPATH]
+
+
+def _load(path: Path, run_dir) -> object:
+    """A file of the run's saved record, or one line naming it where it is not readable YAML."""
+    from omegaconf import OmegaConf
+
+    try:
+        return OmegaConf.load(path)
+    except Exception as e:
+        raise ConfigError(f"cannot relaunch {run_dir}: its saved record {path} is not readable "
+                          f"({' '.join(str(e).split())[:200]}); put the run's file back, or choose another "
+                          f"hydra.run.dir. Nothing was written") from None

@@ -198,3 +198,20 @@ def test_the_learning_checks_gate_sees_past_a_nan_first_row():
     assert s["start"] == 300 and s["approach_it"] == 2 and s["excursion"] == 400
     blind = swing([float("nan")] * 3)
     assert not (blind["end"] <= 120 and blind["excursion"] <= 250)     # no distance at all: the gate fails
+
+
+@pytest.mark.parametrize("spoil,named", [("config.yaml", "config.yaml is not readable"),
+                                         ("overrides.yaml", "overrides.yaml is missing")])
+def test_a_damaged_saved_record_is_one_line_naming_the_file(tmp_path, spoil, named):
+    """Unreadable YAML was a traceback; a missing overrides.yaml passed the defaults off as the run's values."""
+    folder = _saved_run(tmp_path / "run", ["scale=smoke", f"artifacts_dir={tmp_path / 'art'}"])
+    assert restore_run_overrides([f"hydra.run.dir={folder}"], log=lambda s: None)   # intact: restored
+    if spoil == "config.yaml":
+        (folder / ".hydra" / "config.yaml").write_text("num_envs: [unclosed\n  agent: {\n")
+    else:
+        (folder / ".hydra" / "overrides.yaml").unlink()
+    before = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
+    with pytest.raises(ConfigError, match=named) as e:
+        restore_run_overrides([f"hydra.run.dir={folder}"], log=lambda s: None)
+    assert str(folder) in str(e.value) and "\n" not in str(e.value)
+    assert {p: p.stat().st_mtime_ns for p in folder.rglob("*")} == before
