@@ -123,11 +123,18 @@ def undo_refused(run_dir: Path, busy: bool = False, added: set[str] = frozenset(
         pass
 
 
-def _undo(run_dir: Path, existed: bool, before: set[str], since: float) -> None:
+def _undo(run_dir: Path, existed: bool, before: set[str], since: float, logs: dict | None = None) -> None:
     """After a refused launch into a typed folder: what it added removed (the lock is already gone),
-    and the record Hydra rewrote since ``since`` replaced by the accepted one."""
+    the record Hydra rewrote since ``since`` replaced by the accepted one, and the run's log cut back
+    to what it held (``logs``: name -> (size, mtime_ns); Hydra's logging appends the refused launch)."""
     if not run_dir.is_dir():
         return
+    for name, (size, mtime) in (logs or {}).items():
+        log = run_dir / name
+        with contextlib.suppress(OSError):
+            if log.is_file() and (log.stat().st_size, log.stat().st_mtime_ns) != (size, mtime):
+                os.truncate(log, size)
+                os.utime(log, ns=(mtime, mtime))
     for name in set(os.listdir(run_dir)) - before:
         atomic.remove(run_dir / name)
     record = run_dir / resume.RECORD / "config.yaml"
@@ -160,10 +167,11 @@ def guard(args: list[str]) -> Iterator[list[str]]:
         raise run_lock.refusal(run_dir, busy)
     existed, since = run_dir.is_dir(), time.time()
     before = set(os.listdir(run_dir)) if existed else set()
+    logs = {p.name: (p.stat().st_size, p.stat().st_mtime_ns) for p in run_dir.glob("*.log")} if existed else {}
     try:
         check_run_dir(args)
         with run_lock.hold(run_dir):
             yield restore_run_overrides(args)
     finally:
         if run_dir not in _accepted:
-            _undo(run_dir, existed, before, since)
+            _undo(run_dir, existed, before, since, logs)

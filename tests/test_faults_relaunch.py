@@ -215,3 +215,19 @@ def test_a_damaged_saved_record_is_one_line_naming_the_file(tmp_path, spoil, nam
         restore_run_overrides([f"hydra.run.dir={folder}"], log=lambda s: None)
     assert str(folder) in str(e.value) and "\n" not in str(e.value)
     assert {p: p.stat().st_mtime_ns for p in folder.rglob("*")} == before
+
+
+def test_a_refused_relaunch_leaves_the_runs_log_as_it_was(tmp_path):
+    """Hydra's logging appends to <run>/run.log before the refusal: cut back, mtime and all."""
+    import subprocess
+
+    folder = _saved_run(tmp_path / "run", ["scale=smoke", f"artifacts_dir={tmp_path / 'art'}"])
+    (folder / "model_0.pt").write_bytes(b"a checkpoint")
+    (folder / "run.log").write_text("the run's own log\n")
+    os.utime(folder / "run.log", ns=(10**18, 10**18))
+    p = subprocess.run([sys.executable, "-m", "trackrl.run", f"hydra.run.dir={folder}", "resume=false"], cwd=REPO,
+                       env={**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 2 and "mix two runs" in p.stderr and "Traceback" not in p.stderr, p.stderr[-2000:]
+    assert (folder / "run.log").read_text() == "the run's own log\n"
+    assert (folder / "run.log").stat().st_mtime_ns == 10**18
