@@ -91,7 +91,7 @@ def _last_line(text: str) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-k", default="", help="only cases whose name contains this")
+    ap.add_argument("-k", default="", help="only cases whose name contains this (a|b: either)")
     ap.add_argument("--faults", action="store_true", help="only the fault section (benchmarks/fault_cases.py)")
     ap.add_argument("--heldout", action="store_true", help="only the held-out section (benchmarks/heldout_*.py)")
     ap.add_argument("--keep", default=None, help="work folder to keep (default: a temporary one)")
@@ -105,7 +105,7 @@ def main() -> None:
     rows, counts = [], {"clear error": 0, "handled": 0, "traceback": 0, "silent": 0}
     section = HELDOUT if args.heldout else FAULTS if args.faults else CASES + FAULTS
     refusals_changed = []
-    for case in (c for c in section if args.k in c.name):
+    for case in (c for c in section if any(k in c.name for k in args.k.split("|"))):
         t = time.time()
         if case.setup:
             case.setup(work)

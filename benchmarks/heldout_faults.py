@@ -101,7 +101,7 @@ def _killed_resumed(w: Work, p) -> tuple[bool, str]:
 def _no_hydra(w: Work) -> None:
     folder = w.copy_run("no_hydra")
     shutil.rmtree(folder / ".hydra", ignore_errors=True)
-    (folder / ".hydra.accepted").unlink(missing_ok=True)
+    shutil.rmtree(folder / ".hydra.accepted", ignore_errors=True)
     w.state["no_hydra_model0"] = (folder / "model_0.pt").stat().st_mtime_ns
 
 
