@@ -60,7 +60,7 @@ def _relaunch(name: str, *extra: str, expect_rc: int | None = None):
     def then(w: Work, first):
         folder = w.folder / "runs" / name
         w.state[f"{name}_first"] = (first.returncode, _models(folder))
-        w.state[name] = _listing(folder)
+        w.state[name] = _files(folder)
         return run_command("run", [f"hydra.run.dir={folder}", *extra])
     return then
 
@@ -74,9 +74,14 @@ def _continued(name: str):
     return check
 
 
+def _files(folder: Path) -> dict:
+    """Every file's mtime and every folder's name (a folder's own mtime moves when a record is put back)."""
+    return {k: (v if not (folder / k).is_dir() else "dir") for k, v in _listing(folder).items()}
+
+
 def _refused_unchanged(name: str):
     def after(w: Work) -> tuple[bool, str]:
-        same = _listing(w.folder / "runs" / name) == w.state[name]
+        same = _files(w.folder / "runs" / name) == w.state[name]
         return same, "the stopped run's folder as it was" if same else "the refused relaunch changed the folder"
     return after
 
@@ -125,7 +130,7 @@ def _notes_kept(w: Work, p) -> tuple[bool, str]:
 def _sweep(name: str, values: str):
     def command(w: Work):
         sweep = w.folder / name
-        return run_command("run", w.common("run", "synthetic") + ["-m", f"hydra.sweep.dir={sweep}", values])
+        return run_command("run", ["-m", *w.common("run", "synthetic"), f"hydra.sweep.dir={sweep}", values])
     return command
 
 
@@ -195,9 +200,9 @@ HELDOUT_FAULTS = [
                          then=_relaunch("usr1")),
          check=_continued("usr1")),
     Case("SIGINT while the env is built", R, G, expect="stopped", command=_signal("run", _run_args("int_build"),
-         "Warp ", signal.SIGINT), names=("interrupted",),
-         check=lambda w, p: (not _models(w.folder / "runs" / "int_build") and
-                             not list((w.folder / "runs").glob("int_build/*.tmp")), "no checkpoint, no temp file")),
+         "Warp ", signal.SIGINT), names=("SIGINT received", "stopped after iteration 0"),   # the next clean point
+         check=lambda w, p: (_models(w.folder / "runs" / "int_build") == [0] and
+                             not list((w.folder / "runs").glob("int_build/*.tmp")), "model_0.pt, no temp file")),
     Case("SIGTERM stage 2", P, G, expect="stopped", status=143,
          command=_signal("predictor", lambda w: [a for a in w.common("predictor", "synthetic", w.folder / "art_term2")
                                                  if "epochs" not in a] + ["predictor.train.epochs=500",
@@ -220,12 +225,12 @@ HELDOUT_FAULTS = [
                          then=_relaunch("rtrue", "resume=true", "reward=dense")), after=_refused_unchanged("rtrue")),
     Case("finished run, resume=false", R, L, lambda w: [f"hydra.run.dir={w.copy_run('fin_false', finished=True)}",
                                                          "resume=false"],
-         names=("resume=false",), setup=lambda w: w.state.__setitem__("fin_false", _listing(
+         names=("resume=false",), setup=lambda w: w.state.__setitem__("fin_false", _files(
              w.copy_run("fin_false", finished=True))), after=_refused_unchanged("fin_false"), base="bare"),
     Case("finished run, eval.steps=5", R, L, lambda w: [f"hydra.run.dir={w.copy_run('fin_eval', finished=True)}",
                                                          "eval.steps=5"],
          expect="either", names=("eval.steps",), check=in_output("eval.steps"),
-         setup=lambda w: w.state.__setitem__("fin_eval", _listing(w.copy_run("fin_eval", finished=True))),
+         setup=lambda w: w.state.__setitem__("fin_eval", _files(w.copy_run("fin_eval", finished=True))),
          after=_refused_unchanged("fin_eval"), base="bare"),
     Case("checkpoints, no .hydra, resume=true", R, L, lambda w: [f"hydra.run.dir={w.folder / 'runs' / 'no_hydra'}",
                                                                  "resume=true"],

@@ -294,11 +294,11 @@ def test_the_benchmarks_fault_section_classifies_a_command(tmp_path):
 def test_a_refused_stage_1_or_2_launch_leaves_its_run_folder_as_it_was(tmp_path, module, bad):
     """A refusal after Hydra wrote its record: a new folder is removed, an earlier launch's record put back."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}
-    new = tmp_path / "new"
+    new = tmp_path / "new" / "run"   # two folders made for it: neither left
     p = subprocess.run([sys.executable, "-m", module, f"artifacts_dir={tmp_path / 'art'}", bad,
                         f"hydra.run.dir={new}"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and "Traceback" not in p.stderr and bad.split("=")[0] in p.stderr
-    assert not new.exists(), sorted(os.listdir(new))
+    assert not (tmp_path / "new").exists(), sorted(os.listdir(tmp_path / "new"))
     old = tmp_path / "old"
     (old / ".hydra").mkdir(parents=True)
     (old / ".hydra" / "config.yaml").write_text("an earlier launch's record\n")

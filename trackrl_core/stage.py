@@ -208,12 +208,21 @@ def refusal_leaves(args: Sequence[str]) -> Iterator[None]:
     existed = Path(typed[-1]).absolute() if typed else None
     before = _hydra_files(existed) if existed else {}
     was_dir = bool(existed and existed.is_dir())
+    top = existed   # the highest folder of the path that does not exist yet (check_run_dir makes them all)
+    while top is not None and not top.parent.exists() and top.parent != top:
+        top = top.parent
     try:
         yield
     except SystemExit as e:
         folder = _output_dir[-1].absolute() if _output_dir else existed
         if e.code in (1, 2) and folder is not None:   # refused (2) or by Hydra itself (1); not a stop (128+n)
             _restore(folder, before, was_dir and folder == existed)
+            if not was_dir and existed is not None and top is not None and folder == existed:
+                for d in [existed, *existed.parents]:   # the empty folders this launch made above it
+                    if d.is_dir() and not any(d.iterdir()):
+                        d.rmdir()
+                    if d == top or d.exists():
+                        break
         raise
 
 
