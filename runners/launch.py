@@ -168,6 +168,7 @@ def guard(args: list[str]) -> Iterator[list[str]]:
     existed, since = run_dir.is_dir(), time.time()
     before = set(os.listdir(run_dir)) if existed else set()
     logs = {p.name: (p.stat().st_size, p.stat().st_mtime_ns) for p in run_dir.glob("*.log")} if existed else {}
+    dirs = {d: d.stat().st_mtime_ns for d in (run_dir, run_dir / resume.RECORD) if d.is_dir()}
     try:
         check_run_dir(args)
         with run_lock.hold(run_dir):
@@ -175,3 +176,6 @@ def guard(args: list[str]) -> Iterator[list[str]]:
     finally:
         if run_dir not in _accepted:
             _undo(run_dir, existed, before, since, logs)
+            for d, mtime in dirs.items():   # the folders' own mtimes too: the folder exactly as it was
+                with contextlib.suppress(OSError):
+                    os.utime(d, ns=(mtime, mtime))

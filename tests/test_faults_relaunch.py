@@ -225,9 +225,11 @@ def test_a_refused_relaunch_leaves_the_runs_log_as_it_was(tmp_path):
     (folder / "model_0.pt").write_bytes(b"a checkpoint")
     (folder / "run.log").write_text("the run's own log\n")
     os.utime(folder / "run.log", ns=(10**18, 10**18))
+    dirs = {d: d.stat().st_mtime_ns for d in (folder, folder / ".hydra")}
     p = subprocess.run([sys.executable, "-m", "trackrl.run", f"hydra.run.dir={folder}", "resume=false"], cwd=REPO,
                        env={**os.environ, "PYTHONPATH": str(REPO), "OMP_NUM_THREADS": "1"}, capture_output=True,
                        text=True, timeout=300)
     assert p.returncode == 2 and "mix two runs" in p.stderr and "Traceback" not in p.stderr, p.stderr[-2000:]
     assert (folder / "run.log").read_text() == "the run's own log\n"
     assert (folder / "run.log").stat().st_mtime_ns == 10**18
+    assert {d: d.stat().st_mtime_ns for d in dirs} == dirs   # the record put back, the folders' mtimes too
