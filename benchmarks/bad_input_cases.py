@@ -34,13 +34,14 @@ class Case:
     stage: str
     kind: str                      # the class of bad input
     args: Callable | list = field(default_factory=list)
-    expect: str = "error"          # error | handled | stopped (exit 130 after a Ctrl-C, names printed)
+    expect: str = "error"          # error | handled | either (error or handled) | stopped (exit status, names)
     names: tuple = ()              # what a clear error must mention
     check: Callable | None = None  # (work, process) -> (ok, why) for expect=handled
     setup: Callable | None = None
     after: Callable | None = None  # (work) -> (ok, why): e.g. the run's record left untouched
     base: str = "synthetic"
     command: Callable | None = None  # (work) -> CompletedProcess: a command run its own way (signals, a full disk)
+    status: int = 130              # expect=stopped: the exit status (128 + the signal: SIGINT 130, SIGTERM 143)
 
 
 class Work:
@@ -65,7 +66,7 @@ class Work:
         extra = case.args(self) if callable(case.args) else list(case.args)
         mine = {a.split("=", 1)[0] for a in extra}
         out = [a for a in self.common(case.stage, case.base) if a.split("=", 1)[0] not in mine] + extra
-        if not any(a.startswith("hydra.run.dir=") for a in out):
+        if case.stage != "play" and not any(a.startswith("hydra.run.dir=") for a in out):   # play writes none
             sub = "runs" if case.stage == "run" else "hydra"
             slug = "".join(ch if ch.isalnum() else "_" for ch in case.name)   # no '=' in an override's value
             out.append(f"hydra.run.dir={self.folder / sub / slug}")
