@@ -233,3 +233,25 @@ def test_a_refused_relaunch_leaves_the_runs_log_as_it_was(tmp_path):
     assert (folder / "run.log").read_text() == "the run's own log\n"
     assert (folder / "run.log").stat().st_mtime_ns == 10**18
     assert {d: d.stat().st_mtime_ns for d in dirs} == dirs   # the record put back, the folders' mtimes too
+
+
+def test_an_artifact_given_as_a_folder_says_so(tmp_path):
+    from trackrl_core.artifacts import Artifact
+    from trackrl_core.errors import ArtifactError
+
+    with pytest.raises(ArtifactError, match="is a folder, not an artifact"):
+        Artifact(tmp_path)
+
+
+def test_a_read_only_cache_miss_names_the_variable_that_chose_the_folder(tmp_path, monkeypatch):
+    from trackrl_core import atomic
+    from trackrl_core.errors import TrackrlError
+
+    monkeypatch.setenv("TRACKRL_ARTIFACTS", str(tmp_path))
+    monkeypatch.setattr(atomic.os, "access", lambda p, mode: False)    # as a read-only mount (root writes anyway)
+    with pytest.raises(TrackrlError, match=r"read-only \(artifacts_dir set by the environment variable TRACKRL_ARTIFACTS"):
+        atomic.prepare_folder(tmp_path / "predictor" / "key", "predictor")
+    monkeypatch.setenv("TRACKRL_ARTIFACTS", str(tmp_path / "elsewhere"))
+    with pytest.raises(TrackrlError) as e:
+        atomic.prepare_folder(tmp_path / "predictor" / "key", "predictor")
+    assert "TRACKRL_ARTIFACTS" not in str(e.value)

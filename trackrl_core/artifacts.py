@@ -245,6 +245,8 @@ class Artifact:
     def __init__(self, path: str | os.PathLike, *, stage: str | None = None,
                  schema_version: int | None = None, verify: bool = True):
         self.path = Path(path)
+        if self.path.is_dir():
+            raise ArtifactError(f"{self.path}: is a folder, not an artifact (an .mcap file: give the file in it)")
         if not self.path.is_file():
             raise ArtifactError(f"{self.path}: artifact not found")
         size = self.path.stat().st_size

@@ -195,7 +195,10 @@ def prepare_folder(folder: str | os.PathLike, what: str, log=print) -> None:
     while not p.exists() and p != p.parent:
         p = p.parent
     if not os.access(p, os.W_OK | os.X_OK):
-        raise TrackrlError(f"{what} is not in the cache and must be built, but {p} is read-only; make it "
+        env = os.environ.get("TRACKRL_ARTIFACTS")   # artifacts_dir's default (conf/paths/default.yaml)
+        where = f" (artifacts_dir set by the environment variable TRACKRL_ARTIFACTS={env!r})" \
+            if env and (p == Path(env).absolute() or Path(env).absolute() in p.parents) else ""
+        raise TrackrlError(f"{what} is not in the cache and must be built, but {p} is read-only{where}; make it "
                            f"writable or give artifacts_dir=<a writable folder>")
     sweep_stale(folder, log)
 

@@ -316,7 +316,8 @@ def check_artifacts_dir(folder: str) -> None:
     (:func:`trackrl_core.atomic.prepare_folder`)."""
     path = Path(folder).absolute()
     if path.is_dir() and not os.access(path, os.W_OK):
-        print(f"[trackrl] warning: artifacts_dir={folder} is read-only: only artifacts already in it can be used")
+        print(f"[trackrl] warning: artifacts_dir={folder}{from_env('artifacts_dir', folder)} is read-only: only "
+              f"artifacts already in it can be used")
         return
     check_writable(folder, "artifacts_dir")
 
