@@ -251,7 +251,8 @@ HELDOUT_FAULTS = [
     Case("read-only stopped run", R, O, lambda w: [f"hydra.run.dir={_read_only(w.copy_run('ro_run'), w)}"],
          names=("ro_run",), after=_unmount, base="bare"),
     Case("spaces in artifacts_dir and run dir", R, O, _spaced, expect="handled", check=_spaced_ok),
-    Case("TRACKRL_ARTIFACTS read-only", D, O, command=_env_art(_env_ro, "source.generator.num_sequences=8"),
+    Case("TRACKRL_ARTIFACTS read-only", D, O, setup=_env_ro,   # the read-only folder made before the listing
+         command=_env_art(lambda w: w.folder / "env_ro", "source.generator.num_sequences=8"),
          names=("TRACKRL_ARTIFACTS", "env_ro"), after=_unmount),
     Case("TRACKRL_ARTIFACTS new nested folder", D, O, expect="handled",
          command=_env_art(lambda w: w.folder / "env art" / "deep" / "er", "source.generator.num_sequences=8"),

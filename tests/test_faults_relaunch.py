@@ -255,3 +255,13 @@ def test_a_read_only_cache_miss_names_the_variable_that_chose_the_folder(tmp_pat
     with pytest.raises(TrackrlError) as e:
         atomic.prepare_folder(tmp_path / "predictor" / "key", "predictor")
     assert "TRACKRL_ARTIFACTS" not in str(e.value)
+
+
+def test_pi_h_artifact_given_as_a_folder_is_refused_by_key_before_any_work(tmp_path):
+    from trackrl_core.config_schema import STAGE3
+    from trackrl_core.errors import ConfigError
+    from trackrl_core.validation import validate
+
+    cfg = compose("run", [f"reward.commands.pi_h.artifact={tmp_path}", f"artifacts_dir={tmp_path / 'art'}"])
+    with pytest.raises(ConfigError, match=r"reward.commands.pi_h.artifact=.*is a folder, not a file"):
+        validate(cfg, STAGE3)

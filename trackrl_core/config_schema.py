@@ -168,7 +168,7 @@ REWARD = [
     S("reward.task_terms.*.func", **OPT), F("reward.task_terms.*.weight", **OPT),
     F(f"{_TRACK}.weight", 0.0, **OPT), C(f"{_TRACK}.params.norm", "l2sq", "l1mean", **OPT),
     S(f"{_TRACK}.params.command", **OPT),
-    C(f"{_PI_H}.dtype", "auto", "float32", "bfloat16", **OPT), S(f"{_PI_H}.artifact", null=True, **OPT),
+    C(f"{_PI_H}.dtype", "auto", "float32", "bfloat16", **OPT), S(f"{_PI_H}.artifact", null=True, file=True, **OPT),
     I("reward.observations.fingertip_window.steps", 2, **OPT), F("reward.algorithm.style_weight", 0.0, **OPT),
 ]
 

@@ -339,13 +339,14 @@ def check_output_folder(folder: str | os.PathLike, key: str) -> Path:
 
 
 def missing_files(c: dict, groups: Iterable[str]) -> list[str]:
-    """The problems of the values of ``file`` rules (a custom robot's MJCF) that name no file."""
+    """The problems of the values of ``file`` rules (a custom robot's MJCF, Π_h's artifact) that name no file."""
     found = []
     for group in groups:
         for rule in group_rules(c, group)[0]:
             for path, v in _expand(c, rule.path.split("."), "") if rule.file else ():
                 if isinstance(v, str) and v not in ("", _MISSING) and not Path(v).expanduser().is_file():
-                    found.append(f"{path}={v!r}: no such file")
+                    found.append(f"{path}={v!r}: " + ("is a folder, not a file" if Path(v).expanduser().is_dir()
+                                                      else "no such file"))
     return found
 
 
