@@ -82,6 +82,19 @@ def _refuse_other_config(mine: dict, theirs, what: str) -> None:
                           f"this folder, or choose another hydra.run.dir")
 
 
+def trained_with(mine: dict | None, saved: dict) -> str:
+    """``: it was trained with a config that differs in <keys>`` (resume=true takes any config; a
+    changed reward or robot changes the networks' inputs), or '' if either config is unknown."""
+    theirs = (saved.get("infos") or {}).get("config")
+    if not mine or not theirs:
+        return ""
+    from runners.saved_config import current
+
+    diff = differences(comparable(mine), comparable(current(theirs)))
+    shown = ", ".join(diff[:6]) + (f" and {len(diff) - 6} more" if len(diff) > 6 else "")
+    return f": it was trained with a config that differs in {shown}" if diff else ""
+
+
 RECORD = ".hydra"              # Hydra's record of a launch (config.yaml, hydra.yaml, overrides.yaml)
 RECORD_KEPT = ".hydra.accepted"  # the record of the last launch the run accepted
 

@@ -244,6 +244,10 @@ class TrackrlRunner(OnPolicyRunner):
         atomic.write_bytes(path, atomic.torch_bytes(saved))
         self.logger.save_model(path, self.current_learning_iteration)
 
+    def _trained_with(self, saved: dict) -> str:
+        from runners.resume import trained_with   # resume imports this module
+        return trained_with(self.checkpoint_infos.get("config"), saved)
+
     def resume(self, run_dir: str | os.PathLike, checkpoint: Path | None = None) -> int:
         """Load ``checkpoint`` (default: the newest loadable one in ``run_dir``); returns the first
         iteration still to run."""
@@ -261,7 +265,8 @@ class TrackrlRunner(OnPolicyRunner):
         try:
             infos = self.load(str(path), load_cfg=load_cfg, map_location=str(self.device)) or {}
         except (RuntimeError, KeyError) as e:
-            raise TrackrlError(f"{path}: checkpoint does not fit this config ({type(e).__name__}: {e})") from e
+            raise TrackrlError(f"{path}: checkpoint does not fit this config{self._trained_with(saved)} "
+                               f"({type(e).__name__}: {str(e).splitlines()[0][:200]})") from e
         self.logger.curves[:] = [r for r in infos.get("curves", []) if r["iteration"] <= it]  # type: ignore[attr-defined]
         if self.is_writer:   # other ranks keep their own rank-seeded streams (module docstring)
             restore_rng_states(infos, self.device, self.env)

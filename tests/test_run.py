@@ -173,6 +173,13 @@ def test_time_budget_stops_cleanly_and_resume_finishes_the_run(overrides, tmp_pa
     assert rest.iterations == 3 and [r["iteration"] for r in rest.curves] == [0, 1, 2]
 
 
+def test_resume_true_under_another_reward_names_what_changed(overrides, tmp_path):
+    train(cfg(overrides, "reward=task", "agent.max_iterations=1", "eval.steps=0"), run_dir=tmp_path)
+    with pytest.raises(TrackrlError, match=r"model_0.pt: checkpoint does not fit this config: it was trained "
+                                           r"with a config that differs in .*reward\."):
+        train(cfg(overrides, "reward=ours", "agent.max_iterations=2", "resume=true", "eval.steps=0"), run_dir=tmp_path)
+
+
 def test_resume_without_checkpoint_is_refused(overrides, tmp_path):
     with pytest.raises(ConfigError, match="no checkpoint"):
         train(cfg(overrides, "resume=true"), run_dir=tmp_path / "empty")
