@@ -142,22 +142,23 @@ def _train(cfg: DictConfig, run_dir: Path, rank: RankInfo) -> RunResult:
         _accept(run_dir, rank)
         return _finished(plan.finished, run_dir, rank)
 
-    # the launch is accepted once its env is built: a refusal while building it (a bad MJCF, a num_envs
-    # that does not fit, a bad predictor artifact) leaves the folder as the launch found it
+    # the launch is accepted once its env is built and its checkpoint loaded: a refusal on the way (a bad
+    # MJCF, a num_envs that does not fit, a bad predictor artifact, a checkpoint of other networks)
+    # leaves the folder as the launch found it
     before = set(os.listdir(run_dir)) if rank.is_writer else set()
+    start, resumed_from = 0, None
     try:
         b = build_stage3(with_kept_predictor(c, run_dir), run_dir, rank, device)
+        b.runner.checkpoint_infos["config"] = c   # what resume=auto matches a relaunch against
+        if plan.checkpoint:
+            start = b.runner.resume(run_dir, plan.path)
+            resumed_from = start - 1
     except TrackrlError:
         if rank.is_writer:
             launch.undo_refused(run_dir, added=set(os.listdir(run_dir)) - before)
         raise
     _accept(run_dir, rank)
     env, ienv, pi_h, runner, agent, upstream = b.env, b.ienv, b.pi_h, b.runner, b.agent, b.upstream
-    runner.checkpoint_infos["config"] = c   # what resume=auto matches a relaunch against
-    start, resumed_from = 0, None
-    if plan.checkpoint:
-        start = runner.resume(run_dir, plan.path)
-        resumed_from = start - 1
     total = int(agent["max_iterations"])
     iterations, stopped = max(total, start), None
     video = None
