@@ -322,7 +322,7 @@ CASES = [
          setup=lambda w: (shutil.copy(w.one(w.art, "predictor.mcap"), w.folder / "cut_predictor.mcap"),
                           truncate(w.folder / "cut_predictor.mcap")), names=("truncated",)),
     Case("missing predictor artifact", R, C, ["reward.commands.pi_h.artifact=/nonexistent/p.mcap"],
-         names=("not found",)),
+         names=("reward.commands.pi_h.artifact", "no such file")),
     # late checks: refused before any work
     Case("unwritable artifacts_dir (run)", R, L, lambda w: [f"artifacts_dir={w.folder / 'a_file' / 'art'}"],
          names=("artifacts_dir",)),

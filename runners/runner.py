@@ -244,13 +244,10 @@ class TrackrlRunner(OnPolicyRunner):
         atomic.write_bytes(path, atomic.torch_bytes(saved))
         self.logger.save_model(path, self.current_learning_iteration)
 
-    def _trained_with(self, saved: dict) -> str:
-        from runners.resume import trained_with   # resume imports this module
-        return trained_with(self.checkpoint_infos.get("config"), saved)
-
-    def resume(self, run_dir: str | os.PathLike, checkpoint: Path | None = None) -> int:
+    def resume(self, run_dir: str | os.PathLike, checkpoint: Path | None = None, explain=None) -> int:
         """Load ``checkpoint`` (default: the newest loadable one in ``run_dir``); returns the first
-        iteration still to run."""
+        iteration still to run. ``explain(saved checkpoint) -> str`` is appended to the refusal of a
+        checkpoint that does not fit (:func:`runners.resume.trained_with`: what its config changed)."""
         found = newest_loadable_checkpoint(run_dir) if checkpoint is None else (checkpoint, None, None)
         if found is None:
             raise ConfigError(f"resume=true but {run_dir} holds no checkpoint (model_<it>.pt); "
@@ -265,7 +262,7 @@ class TrackrlRunner(OnPolicyRunner):
         try:
             infos = self.load(str(path), load_cfg=load_cfg, map_location=str(self.device)) or {}
         except (RuntimeError, KeyError) as e:
-            raise TrackrlError(f"{path}: checkpoint does not fit this config{self._trained_with(saved)} "
+            raise TrackrlError(f"{path}: checkpoint does not fit this config{explain(saved) if explain else ''} "
                                f"({type(e).__name__}: {str(e).splitlines()[0][:200]})") from e
         self.logger.curves[:] = [r for r in infos.get("curves", []) if r["iteration"] <= it]  # type: ignore[attr-defined]
         if self.is_writer:   # other ranks keep their own rank-seeded streams (module docstring)

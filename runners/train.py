@@ -151,7 +151,7 @@ def _train(cfg: DictConfig, run_dir: Path, rank: RankInfo) -> RunResult:
         b = build_stage3(with_kept_predictor(c, run_dir), run_dir, rank, device)
         b.runner.checkpoint_infos["config"] = c   # what resume=auto matches a relaunch against
         if plan.checkpoint:
-            start = b.runner.resume(run_dir, plan.path)
+            start = b.runner.resume(run_dir, plan.path, explain=lambda saved: resume.trained_with(c, saved))
             resumed_from = start - 1
     except TrackrlError:
         if rank.is_writer:
