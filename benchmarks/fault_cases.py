@@ -216,7 +216,11 @@ def _report(args):
 
 
 def _remember(name: str):
-    return lambda w: w.state.__setitem__(name, _listing(w.folder / "runs" / name))
+    """Setup: the copied run ``name`` (made now, before the case's arguments name it) and its listing."""
+    def setup(w: Work) -> None:
+        w.copy_run(name)
+        w.state[name] = _listing(w.folder / "runs" / name)
+    return setup
 
 
 def _unchanged(name: str):
