@@ -209,7 +209,6 @@ def _stale_temps(work: Work) -> None:
 
 def _report(args):
     def command(work: Work):
-        (work.folder / "report.md").write_text("a file")
         return subprocess.run([sys.executable, "-m", "trackrl.report", *args(work)], cwd=ROOT, env=ENV,
                               capture_output=True, text=True, timeout=300)
     return command
@@ -301,7 +300,7 @@ FAULTS = [
          names=("out=", "existing file"), base="bare"),
     Case("report --out a file", "report", F, command=_report(lambda w: [str(w.folder / "runs"), "--out",
                                                                          str(w.folder / "report.md")]),
-         names=("--out", "existing file")),
+         names=("--out", "existing file"), setup=lambda w: (w.folder / "report.md").write_text("a file")),
     Case("retarget ik.iterations=0", "retarget", F, lambda w: [f"artifacts_dir={w.art}", "ik.iterations=0"],
          names=("ik.iterations",), base="bare"),
     # issue 32: relaunch and refusal never lose work; every command's bad values are one line
