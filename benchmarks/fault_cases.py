@@ -222,9 +222,10 @@ def _remember(name: str):
     return setup
 
 
-def _unchanged(name: str):
+def _unchanged(name: str, listing=None):
+    """After: run ``name``'s folder listed (``listing``, default :func:`_listing`) as its setup recorded it."""
     def after(w: Work) -> tuple[bool, str]:
-        same = _listing(w.folder / "runs" / name) == w.state[name]
+        same = (listing or _listing)(w.folder / "runs" / name) == w.state[name]
         return same, "the run's folder as it was" if same else "the refused launch changed the run's folder"
     return after
 

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from bad_input_cases import MODULES, Case, Work, in_output, run_command
-from fault_cases import ENV, ROOT, _listing
+from fault_cases import ENV, ROOT, _listing, _unchanged
 
 R, P, D, G, L, M, O = "run", "predictor", "data", "signal", "relaunch", "multirun", "folder"
 
@@ -80,10 +80,7 @@ def _files(folder: Path) -> dict:
 
 
 def _refused_unchanged(name: str):
-    def after(w: Work) -> tuple[bool, str]:
-        same = _files(w.folder / "runs" / name) == w.state[name]
-        return same, "the stopped run's folder as it was" if same else "the refused relaunch changed the folder"
-    return after
+    return _unchanged(name, _files)
 
 
 def _sigkill_then_relaunch(w: Work):
